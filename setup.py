@@ -1,0 +1,20 @@
+"""Package layout: three source folders installed under one namespace.
+
+``softmimicgen/`` -> ``softmimicgen``, ``sim/`` -> ``softmimicgen.sim``, ``policies/`` -> ``softmimicgen.policies``.
+Everything else (metadata, dependencies) lives in ``pyproject.toml``.
+"""
+
+from setuptools import find_packages, setup
+
+ROOTS = {"softmimicgen": "softmimicgen", "softmimicgen.sim": "sim", "softmimicgen.policies": "policies"}
+
+packages = []
+for name, folder in ROOTS.items():
+    packages.append(name)
+    packages += [f"{name}.{sub}" for sub in find_packages(folder)]
+
+setup(
+    packages=packages,
+    package_dir=ROOTS,
+    package_data={name: ["*.yaml", "*.xml", "assets/*"] for name in packages},
+)
