@@ -1,0 +1,429 @@
+"""LeRobotDataset v3 writing, reading, provenance and merging for SoftMimicGen.
+
+Every dataset this project writes goes through :class:`DatasetWriter`: it writes into ``<root>.partial``, always
+finalizes (also on exceptions and Ctrl-C), and renames to ``<root>`` only when complete, so a directory named like a
+dataset is always a complete one. It refuses to overwrite an existing dataset unless asked.
+
+Besides LeRobot's own files, a SoftMimicGen dataset carries two sidecars in ``meta/``:
+
+* ``meta/softmimicgen.json``: task name, datagen schema (arms, objects, signals), scene metadata, annotations.
+* ``meta/softmimicgen_provenance.jsonl``: one JSON object per episode (``episode_index``, ``seed``, ...).
+
+Datagen features (read by the generator, ignored by policies because they are not ``observation.*``):
+
+* ``datagen.eef_pose.<arm>`` / ``datagen.target_pose.<arm>``: float32 (16,), 4x4 world pose, row-major.
+* ``datagen.gripper_command.<arm>``: float32 (1,), 0 open .. 1 closed.
+* ``datagen.nodes.<object>``: float32 (3N,), registration nodes in world metres, flattened row-major (N,3).
+* ``datagen.object_pose.<object>``: float32 (16,), object frame (4x4, world).
+* ``datagen.signals``: float32 (K,), the subtask signals (0/1) in ``meta/softmimicgen.json["signals"]`` order.
+* ``datagen.scene_seed``: int64 (1,), the seed the episode's scene was reset from (provenance that survives any
+  LeRobot tool).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+SIDECAR = "softmimicgen.json"
+PROVENANCE = "softmimicgen_provenance.jsonl"
+PARTIAL_SUFFIX = ".partial"
+DATAGEN_PREFIX = "datagen."
+
+log = logging.getLogger(__name__)
+os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1 prints its whole config per video at the default level
+VIDEO_BACKEND = "pyav"  # torchcodec needs system FFmpeg libraries that most CPU machines lack
+
+
+class DatasetError(ValueError):
+    """A dataset on disk is missing, incomplete, corrupt, or not what was asked for (one-line message)."""
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# schema
+# ----------------------------------------------------------------------------------------------------------------
+def _vec(n: int, names: list[str] | None = None, dtype: str = "float32") -> dict[str, Any]:
+    return {"dtype": dtype, "shape": (n,), "names": names}
+
+
+def datagen_features(env) -> dict[str, dict[str, Any]]:
+    """LeRobot feature specs of the datagen features of a task env (see module doc)."""
+    feats: dict[str, dict[str, Any]] = {}
+    for arm in env.arms:
+        feats[f"{DATAGEN_PREFIX}eef_pose.{arm}"] = _vec(16)
+        feats[f"{DATAGEN_PREFIX}target_pose.{arm}"] = _vec(16)
+        feats[f"{DATAGEN_PREFIX}gripper_command.{arm}"] = _vec(1)
+    for obj in env.objects:
+        n = len(env.object_nodes(obj))
+        feats[f"{DATAGEN_PREFIX}nodes.{obj}"] = _vec(3 * n)
+        feats[f"{DATAGEN_PREFIX}object_pose.{obj}"] = _vec(16)
+    signals = sorted(env.subtask_signals())
+    feats[f"{DATAGEN_PREFIX}signals"] = _vec(max(len(signals), 1), names=signals or ["none"])
+    feats[f"{DATAGEN_PREFIX}scene_seed"] = _vec(1, dtype="int64")
+    return feats
+
+
+def dataset_features(env, with_datagen: bool = True) -> dict[str, dict[str, Any]]:
+    """All features of a dataset recorded from ``env``: its observations and action, plus datagen features."""
+    feats = {k: dict(v) for k, v in env.features.items()}
+    if with_datagen:
+        feats.update(datagen_features(env))
+    return feats
+
+
+def datagen_frame(env, targets: dict[str, np.ndarray], grippers: dict[str, float], scene_seed: int) -> dict:
+    """The datagen part of one frame, read from ``env`` before the action is applied."""
+    frame: dict[str, np.ndarray] = {}
+    for arm in env.arms:
+        frame[f"{DATAGEN_PREFIX}eef_pose.{arm}"] = np.asarray(env.eef_pose(arm), np.float32).reshape(16)
+        frame[f"{DATAGEN_PREFIX}target_pose.{arm}"] = np.asarray(targets[arm], np.float32).reshape(16)
+        frame[f"{DATAGEN_PREFIX}gripper_command.{arm}"] = np.array([grippers[arm]], np.float32)
+    for obj in env.objects:
+        frame[f"{DATAGEN_PREFIX}nodes.{obj}"] = np.asarray(env.object_nodes(obj), np.float32).reshape(-1)
+        frame[f"{DATAGEN_PREFIX}object_pose.{obj}"] = np.asarray(env.object_pose(obj), np.float32).reshape(16)
+    signals = env.subtask_signals()
+    values = [float(bool(signals[k])) for k in sorted(signals)] or [0.0]
+    frame[f"{DATAGEN_PREFIX}signals"] = np.asarray(values, np.float32)
+    frame[f"{DATAGEN_PREFIX}scene_seed"] = np.array([scene_seed], np.int64)
+    return frame
+
+
+def env_sidecar(env) -> dict[str, Any]:
+    """The ``meta/softmimicgen.json`` content describing a dataset recorded from ``env``."""
+    from softmimicgen import __version__
+
+    return {
+        "format": 1,
+        "generator_version": __version__,
+        "task": env.name,
+        "fps": env.fps,
+        "arms": list(env.arms),
+        "objects": list(env.objects),
+        "signals": sorted(env.subtask_signals()),
+        "node_counts": {obj: len(env.object_nodes(obj)) for obj in env.objects},
+        "scene": env.metadata(),
+        "annotations": {},
+    }
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# writing
+# ----------------------------------------------------------------------------------------------------------------
+def partial_path(root: Path) -> Path:
+    return root.with_name(root.name + PARTIAL_SUFFIX)
+
+
+def prepare_output(root: Path, overwrite: bool) -> None:
+    """Refuse (one-line error) or clear an existing output; always remove a stale ``.partial``."""
+    root = Path(root)
+    if root.exists():
+        if not overwrite:
+            raise DatasetError(f"output {root} already exists (pass --overwrite to replace it)")
+        shutil.rmtree(root)
+    if partial_path(root).exists():
+        shutil.rmtree(partial_path(root))
+
+
+def video_encoder():
+    """One pinned encoder config for every writer, so shards always merge (libsvtav1 as LeRobot's default)."""
+    from lerobot.configs.video import RGBEncoderConfig
+
+    return RGBEncoderConfig()
+
+
+class DatasetWriter:
+    """Write whole episodes into a LeRobotDataset that only appears at ``root`` once complete.
+
+    Usage::
+
+        with DatasetWriter(root, fps=20, features=..., sidecar=...) as writer:
+            writer.write_episode(frames, task="fold the towel", provenance={...})
+        # <root> now exists; on an exception <root>.partial is removed and <root> does not exist
+
+    Frames are dicts of feature name -> numpy array (exact dtype/shape of ``features``); ``task`` is added here.
+    The LeRobot dataset itself is created lazily on the first episode; a writer that saw no episode leaves nothing
+    unless ``allow_empty`` (then an empty marker directory with the sidecar only).
+    """
+
+    def __init__(
+        self,
+        root: str | Path,
+        fps: int,
+        features: dict[str, dict[str, Any]],
+        sidecar: dict[str, Any] | None = None,
+        robot_type: str = "franka",
+        repo_id: str | None = None,
+        overwrite: bool = False,
+        keep_partial_on_error: bool = False,
+    ) -> None:
+        self.root = Path(root)
+        self.fps = int(fps)
+        self.features = features
+        self.sidecar = dict(sidecar or {})
+        self.robot_type = robot_type
+        self.repo_id = repo_id or f"local/{self.root.name}"
+        self.keep_partial_on_error = keep_partial_on_error
+        prepare_output(self.root, overwrite)
+        self.partial = partial_path(self.root)
+        self._ds = None
+        self._provenance: list[dict[str, Any]] = []
+        self.num_episodes = 0
+        self.num_frames = 0
+
+    @property
+    def use_videos(self) -> bool:
+        return any(f["dtype"] == "video" for f in self.features.values())
+
+    def _dataset(self):
+        if self._ds is None:
+            from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+            self._ds = LeRobotDataset.create(
+                repo_id=self.repo_id,
+                fps=self.fps,
+                features=self.features,
+                root=self.partial,
+                robot_type=self.robot_type,
+                use_videos=self.use_videos,
+                rgb_encoder=video_encoder() if self.use_videos else None,
+                streaming_encoding=self.use_videos,
+                video_backend=VIDEO_BACKEND,
+            )
+        return self._ds
+
+    def write_episode(self, frames: Sequence[dict[str, Any]], task: str, provenance: dict[str, Any] | None = None):
+        """Append one complete episode (all frames at once, so a failed attempt never reaches the disk)."""
+        if not frames:
+            raise ValueError("cannot write an episode with no frames")
+        ds = self._dataset()
+        for frame in frames:
+            ds.add_frame({**frame, "task": task})
+        ds.save_episode()
+        record = {"episode_index": self.num_episodes, **(provenance or {})}
+        self._provenance.append(record)
+        self.num_episodes += 1
+        self.num_frames += len(frames)
+
+    def close(self) -> Path | None:
+        """Finalize, write the sidecars and rename ``.partial`` -> ``root``. Returns ``root`` or None if empty."""
+        if self._ds is None:
+            return None
+        self._ds.finalize()
+        meta = self.partial / "meta"
+        sidecar = {**self.sidecar, "num_episodes": self.num_episodes}
+        (meta / SIDECAR).write_text(json.dumps(sidecar, indent=2, default=_json_default))
+        _write_jsonl(meta / PROVENANCE, self._provenance)
+        os.replace(self.partial, self.root)
+        return self.root
+
+    def abort(self) -> None:
+        """Finalize what was written (so files are closed) and remove the partial directory."""
+        if self._ds is not None:
+            try:
+                self._ds.finalize()
+            except Exception:  # noqa: BLE001 - best effort on the error path
+                log.exception("finalize failed while aborting %s", self.partial)
+        if not self.keep_partial_on_error and self.partial.exists():
+            shutil.rmtree(self.partial, ignore_errors=True)
+
+    def __enter__(self) -> DatasetWriter:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+
+def _json_default(obj):
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.floating):
+        return float(obj)
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+
+
+def _write_jsonl(path: Path, rows: Iterable[dict[str, Any]]) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w") as f:
+        for row in rows:
+            f.write(json.dumps(row, default=_json_default) + "\n")
+    os.replace(tmp, path)
+
+
+def write_json_atomic(path: Path, data: Any) -> None:
+    """Write JSON via a temporary file and an atomic rename (never a half-written file)."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2, default=_json_default))
+    os.replace(tmp, path)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# reading and validation
+# ----------------------------------------------------------------------------------------------------------------
+def check_dataset(root: str | Path) -> dict[str, Any]:
+    """Validate that ``root`` is a complete, finalized LeRobotDataset; return its ``meta/info.json``.
+
+    Raises :class:`DatasetError` with a one-line reason otherwise.
+    """
+    root = Path(root)
+    if not root.exists():
+        if partial_path(root).exists():
+            raise DatasetError(f"{root} is unfinished: only {partial_path(root).name} exists (run did not complete)")
+        raise DatasetError(f"no dataset at {root}")
+    if root.name.endswith(PARTIAL_SUFFIX):
+        raise DatasetError(f"{root} is an unfinished .partial dataset")
+    return _check_files(root)
+
+
+def _check_files(root: Path) -> dict[str, Any]:
+    info_path = root / "meta" / "info.json"
+    if not info_path.is_file():
+        raise DatasetError(f"{root} is not a LeRobotDataset (no meta/info.json)")
+    try:
+        info = json.loads(info_path.read_text())
+    except json.JSONDecodeError as e:
+        raise DatasetError(f"{root}: meta/info.json is corrupt ({e})") from e
+    import pyarrow.parquet as pq
+
+    files = sorted((root / "data").glob("*/*.parquet"))
+    if not files:
+        raise DatasetError(f"{root} has no data files")
+    frames = 0
+    for f in files:
+        try:
+            frames += pq.ParquetFile(f).metadata.num_rows
+        except Exception as e:  # noqa: BLE001 - any pyarrow failure means the same thing to the user
+            raise DatasetError(f"{root}: data file {f.relative_to(root)} is corrupt or unfinalized ({e})") from e
+    if frames != info.get("total_frames"):
+        claimed = info.get("total_frames")
+        raise DatasetError(f"{root}: data files hold {frames} frames but meta/info.json says {claimed}")
+    ep_files = sorted((root / "meta" / "episodes").glob("*/*.parquet"))
+    episodes = 0
+    for f in ep_files:
+        try:
+            episodes += pq.ParquetFile(f).metadata.num_rows
+        except Exception as e:  # noqa: BLE001
+            raise DatasetError(f"{root}: episode metadata {f.relative_to(root)} is corrupt or unfinalized ({e})") from e
+    if episodes != info.get("total_episodes"):
+        raise DatasetError(f"{root}: {episodes} episode rows but meta/info.json says {info.get('total_episodes')}")
+    return info
+
+
+def read_sidecar(root: str | Path) -> dict[str, Any]:
+    path = Path(root) / "meta" / SIDECAR
+    if not path.is_file():
+        raise DatasetError(f"{root} has no meta/{SIDECAR}: not recorded by softmimicgen (record-source writes it)")
+    return json.loads(path.read_text())
+
+
+def write_sidecar(root: str | Path, sidecar: dict[str, Any]) -> None:
+    write_json_atomic(Path(root) / "meta" / SIDECAR, sidecar)
+
+
+def read_frames(root: str | Path, columns: Sequence[str] | None = None) -> dict[str, np.ndarray]:
+    """All frames of a dataset's parquet data as numpy arrays (no video decoding), sorted by global index."""
+    import pyarrow.parquet as pq
+
+    root = Path(root)
+    tables = [pq.read_table(f, columns=list(columns) + ["index"] if columns else None)
+              for f in sorted((root / "data").glob("*/*.parquet"))]
+    import pyarrow as pa
+
+    table = pa.concat_tables(tables).sort_by("index")
+    out: dict[str, np.ndarray] = {}
+    for name in table.column_names:
+        col = table.column(name)
+        if pa.types.is_list(col.type) or pa.types.is_fixed_size_list(col.type):
+            out[name] = np.asarray(col.combine_chunks().flatten().to_numpy(zero_copy_only=False)).reshape(len(col), -1)
+        else:
+            out[name] = col.to_numpy()
+    return out
+
+
+def read_provenance(path: str | Path) -> list[dict[str, Any]]:
+    """Per-episode provenance of a generated dataset: a list of dicts, one per episode, in episode order.
+
+    Each has at least ``episode_index``, ``seed``, ``attempt``, ``source_episodes`` and ``registration_costs``.
+    """
+    root = Path(path)
+    check_dataset(root)
+    prov_path = root / "meta" / PROVENANCE
+    if not prov_path.is_file():
+        raise DatasetError(f"{root} has no meta/{PROVENANCE}")
+    rows = [json.loads(line) for line in prov_path.read_text().splitlines() if line.strip()]
+    return sorted(rows, key=lambda r: r["episode_index"])
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# merging
+# ----------------------------------------------------------------------------------------------------------------
+def merge_datasets(shards: Sequence[Path], output: Path, sidecar: dict[str, Any], repo_id: str | None = None,
+                   before_rename=None) -> Path:
+    """Merge complete shard datasets (in the given order) into ``output`` with LeRobot's ``aggregate_datasets``.
+
+    Provenance sidecars are concatenated with episode indices offset in the same order, so they stay aligned with
+    the merged episodes. Writes into ``<output>.partial`` and renames when complete; ``before_rename(partial)`` can
+    add files (reports) first.
+    """
+    from lerobot.datasets.aggregate import aggregate_datasets
+
+    output = Path(output)
+    if not shards:
+        raise DatasetError("nothing to merge: no shard holds a successful episode")
+    partial = partial_path(output)
+    if partial.exists():
+        shutil.rmtree(partial)
+    repo_id = repo_id or f"local/{output.name}"
+    shard_ids = [f"local/{Path(s).name}" for s in shards]
+    aggregate_datasets(shard_ids, repo_id, roots=[Path(s) for s in shards], aggr_root=partial)
+    rows: list[dict[str, Any]] = []
+    for shard in shards:
+        for row in read_provenance(shard):
+            rows.append({**row, "episode_index": len(rows)})
+    (partial / "meta").mkdir(parents=True, exist_ok=True)
+    _write_jsonl(partial / "meta" / PROVENANCE, rows)
+    write_json_atomic(partial / "meta" / SIDECAR, {**sidecar, "num_episodes": len(rows)})
+    _check_files(partial)  # the merged files are complete and consistent
+    if before_rename is not None:
+        before_rename(partial)
+    os.replace(partial, output)
+    return output
+
+
+def keep_first_episodes(shard: Path, keep: int, output: Path) -> Path:
+    """A copy of ``shard`` with only its first ``keep`` episodes (used to cut a run at exactly ``num_demos``)."""
+    from lerobot.datasets.dataset_tools import delete_episodes
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    ds = LeRobotDataset(f"local/{shard.name}", root=shard, video_backend=VIDEO_BACKEND)
+    drop = list(range(keep, ds.meta.total_episodes))
+    if output.exists():
+        shutil.rmtree(output)
+    delete_episodes(ds, drop, output_dir=output, repo_id=f"local/{output.name}")
+    rows = read_provenance(shard)[:keep]
+    shutil.copy(shard / "meta" / SIDECAR, output / "meta" / SIDECAR)
+    _write_jsonl(output / "meta" / PROVENANCE, rows)
+    return output
+
+
+def push_to_hub(root: str | Path, repo_id: str, private: bool | None = None, tags: list[str] | None = None) -> None:
+    """Publish a complete dataset to the Hugging Face Hub with LeRobot's client (needs a token and network)."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    check_dataset(root)
+    ds = LeRobotDataset(repo_id, root=root, video_backend=VIDEO_BACKEND)
+    ds.push_to_hub(private=private, tags=(tags or []) + ["softmimicgen"], license="apache-2.0")

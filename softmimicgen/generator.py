@@ -1,0 +1,359 @@
+"""One generation attempt: register, select, warp, interpolate and execute every subtask of every arm.
+
+An attempt is a pure function of (config, source library, scene seed). Each arm owns its own subtask sequence and
+waypoint queue (the per-arm data model of Isaac Lab Mimic); single-arm tasks go through the same path. The
+episode is kept only if the task succeeds at the end, after ``settle_steps`` of holding the last targets.
+
+Modes:
+* ``soft``: thin-plate spline on the simulator's node correspondence (the SoftMimicGen paper).
+* ``soft-rpm``: TPS-RPM between the source nodes and a correspondence-free point cloud of the object now.
+* ``mimicgen``: the rigid transform ``T_now . T_src^-1`` of an object frame (the MimicGen baseline).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from softmimicgen.recording import make_frame
+from softmimicgen.selection import Candidate, needs_all_registrations, select
+from softmimicgen.sim.spec import SubtaskSpec
+from softmimicgen.source import SourceLibrary, SourceSegment
+from softmimicgen.trajectory import Waypoints, add_action_noise, hold, interpolation, pose_distance
+
+MODES = ("soft", "soft-rpm", "mimicgen")
+
+# failure reasons (stats.json counts them per subtask)
+WARP_REJECTED = "warp_rejected"
+TRACKING = "ik_tracking_failure"
+OBJECT_LOST = "object_lost"
+TASK_FAILURE = "task_failure"
+TIMEOUT = "step_limit"
+
+
+@dataclass
+class GenerationConfig:
+    """Everything an attempt depends on (hashed into provenance). Distances in metres, angles in radians."""
+
+    task: str = "franka_rope"
+    mode: str = "soft"
+    seed: int = 0
+    distribution: str = "target"
+    task_kwargs: dict[str, Any] = field(default_factory=dict)  # e.g. {"variant": "half_bent"}
+    cameras: bool = True
+    image_size: int = 84
+    # per-subtask overrides of the task spec (None = the task's default)
+    selection_strategy: str | None = None
+    selection_k: int | None = None
+    action_noise: float | None = None
+    num_interpolation_steps: int | None = None
+    num_fixed_steps: int | None = None
+    offsets: bool = True  # randomise subtask boundaries within the spec's offset ranges
+    settle_steps: int = 10  # hold the final targets; success must hold at the very end
+    grasp_point_warp: bool = True  # warp the grasp point, not the wrist
+    tracking_threshold: float = 0.06  # m; eef-target distance that counts as a tracking failure ...
+    tracking_patience: int = 10  # ... for this many consecutive steps
+    max_condition: float = 10.0  # reject warps whose Jacobian condition number exceeds this
+    rpm_points: int = 200  # point-cloud size in soft-rpm mode
+    registration: dict[str, Any] = field(default_factory=dict)  # fit settings passed to the registration
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"unknown mode {self.mode!r}; choose one of {', '.join(MODES)}")
+        if self.distribution not in ("source", "target"):
+            raise ValueError(f"distribution must be 'source' or 'target', got {self.distribution!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    def hash(self) -> str:
+        """A short hash of every setting that changes attempts (not output paths, workers or limits)."""
+        return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True, default=str).encode()).hexdigest()[:12]
+
+    def subtask(self, spec: SubtaskSpec) -> SubtaskSpec:
+        """The task's subtask spec with this config's overrides applied."""
+        over = {
+            "selection_strategy": self.selection_strategy,
+            "selection_k": self.selection_k,
+            "action_noise": self.action_noise,
+            "num_interpolation_steps": self.num_interpolation_steps,
+            "num_fixed_steps": self.num_fixed_steps,
+        }
+        spec = replace(spec, **{k: v for k, v in over.items() if v is not None})
+        by_cost = spec.selection_strategy == "registration_cost"
+        if self.mode == "mimicgen" and self.selection_strategy is None and by_cost:
+            spec = replace(spec, selection_strategy="nearest_object")  # MimicGen has no registration cost
+        return spec
+
+
+def attempt_seed(base_seed: int, attempt: int) -> int:
+    """The scene seed of attempt ``attempt`` of a run with ``base_seed`` (independent streams, 31-bit)."""
+    return int(np.random.SeedSequence([base_seed, attempt]).generate_state(1)[0] & 0x7FFFFFFF)
+
+
+@dataclass
+class SubtaskRecord:
+    arm: str
+    subtask: int
+    name: str
+    source_episode: int
+    window: tuple[int, int]
+    registration_cost: float
+    num_candidates: int
+    registration_s: float
+
+
+@dataclass
+class AttemptResult:
+    attempt: int
+    seed: int
+    success: bool
+    failure_reason: str | None
+    failure_subtask: str | None  # "<arm>/<subtask name>"
+    subtasks: list[SubtaskRecord]
+    num_steps: int
+    registration_s: float
+    sim_s: float
+    total_s: float
+    frames: list[dict[str, Any]] | None = None
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready record without frames."""
+        d = asdict(self)
+        d.pop("frames")
+        return d
+
+    def provenance(self, config: GenerationConfig, version: str) -> dict[str, Any]:
+        return {
+            "seed": self.seed,
+            "attempt": self.attempt,
+            "mode": config.mode,
+            "task": config.task,
+            "source_episodes": [s.source_episode for s in self.subtasks],
+            "registration_costs": [s.registration_cost for s in self.subtasks],
+            "subtasks": [f"{s.arm}/{s.name}" for s in self.subtasks],
+            "windows": [list(s.window) for s in self.subtasks],
+            "generator_version": version,
+            "config_hash": config.hash(),
+        }
+
+
+class _Failure(Exception):
+    def __init__(self, reason: str, where: str | None) -> None:
+        super().__init__(reason)
+        self.reason, self.where = reason, where
+
+
+# --------------------------------------------------------------------------------------------------------------
+# registration per mode
+# --------------------------------------------------------------------------------------------------------------
+class Registrar:
+    """Registers a source segment's start-of-segment object state to the object now, per mode.
+
+    Known-correspondence TPS solvers are cached per (episode, object, frame): the factorisation depends only on the
+    source nodes, so every new scene against the same segment start is a cheap solve.
+    """
+
+    def __init__(self, config: GenerationConfig) -> None:
+        self.config = config
+        self._solvers: dict[tuple[int, str, int], Any] = {}
+
+    def register(self, seg: SourceSegment, start: int, now: dict[str, Any]):
+        from softmimicgen.registration import fit_rigid, fit_tps_rpm  # noqa: F401 - fit_rigid used by rigid specs
+
+        mode = self.config.mode
+        obj = seg.spec.object_ref
+        if mode == "mimicgen":
+            from softmimicgen.registration import rigid_from_poses
+
+            warp = rigid_from_poses(seg.start_object_pose(start), now["pose"])
+            return warp, pose_distance(seg.start_object_pose(start), now["pose"])
+        src = seg.start_nodes(start)
+        if mode == "soft-rpm":
+            warp = fit_tps_rpm(src, now["cloud"], **self.config.registration.get("rpm", {}))
+            return warp, float(warp.cost)
+        key = (seg.episode_index, obj, start)
+        if key not in self._solvers:
+            from softmimicgen.registration import TPSSolver
+
+            self._solvers[key] = TPSSolver(src, **self.config.registration.get("tps", {}))
+        warp = self._solvers[key].fit(now["nodes"])
+        return warp, float(warp.cost)
+
+
+def observe_object(env, name: str, mode: str, rng: np.random.Generator, rpm_points: int) -> dict[str, Any]:
+    """What the generator observes of an object in the current scene for a mode."""
+    if mode == "mimicgen":
+        return {"pose": env.object_pose(name)}
+    if mode == "soft-rpm":
+        return {"cloud": env.object_point_cloud(name, rng, rpm_points)}
+    return {"nodes": env.object_nodes(name)}
+
+
+# --------------------------------------------------------------------------------------------------------------
+# the attempt
+# --------------------------------------------------------------------------------------------------------------
+@dataclass
+class _ArmState:
+    subtasks: tuple[SubtaskSpec, ...]
+    offsets: list[int]
+    next_subtask: int = 0
+    queue: Waypoints = field(default_factory=Waypoints.empty)
+    pos: int = 0
+    last_target: np.ndarray = field(default_factory=lambda: np.eye(4))
+    last_gripper: float = 0.0
+    current: str | None = None
+
+    @property
+    def idle(self) -> bool:
+        return self.pos >= len(self.queue)
+
+    @property
+    def finished(self) -> bool:
+        return self.idle and self.next_subtask >= len(self.subtasks)
+
+
+def sample_offsets(subtasks: tuple[SubtaskSpec, ...], rng: np.random.Generator, enabled: bool) -> list[int]:
+    """Per-subtask boundary offsets (steps), inclusive ranges; the last subtask's end never moves."""
+    out = []
+    for i, st in enumerate(subtasks):
+        lo, hi = st.term_offset_range
+        out.append(int(rng.integers(lo, hi + 1)) if enabled and i < len(subtasks) - 1 and hi >= lo else 0)
+    return out
+
+
+def segment_window(seg: SourceSegment, offsets: list[int]) -> tuple[int, int]:
+    """Frames ``[start, end)`` of a segment with the attempt's boundary offsets applied (clipped to the episode)."""
+    i = seg.subtask_index
+    start = seg.start + (offsets[i - 1] if i > 0 else 0)
+    end = seg.end + offsets[i]
+    length = seg.episode.length
+    start = int(np.clip(start, 0, length - 1))
+    end = int(np.clip(end, start + 1, length))
+    return start, end
+
+
+def plan_subtask(env, library: SourceLibrary, config: GenerationConfig, registrar: Registrar, arm: str,
+                 state: _ArmState, rng: np.random.Generator) -> tuple[Waypoints, SubtaskRecord]:
+    """Choose and warp a source segment for the arm's next subtask; the waypoints to execute."""
+    from softmimicgen.warp import warp_poses
+
+    i = state.next_subtask
+    spec = config.subtask(state.subtasks[i])
+    where = f"{arm}/{spec.name}"
+    segments = library.candidates(arm, i)
+    t0 = time.perf_counter()
+    now = observe_object(env, spec.object_ref, config.mode, rng, config.rpm_points)
+    windows = [segment_window(s, state.offsets) for s in segments]
+    obj_pose = env.object_pose(spec.object_ref) if spec.selection_strategy == "nearest_object" else None
+    cands = []
+    fitted: dict[int, tuple[Any, float]] = {}
+    for j, (seg, (ws, _)) in enumerate(zip(segments, windows, strict=True)):
+        dist = pose_distance(seg.start_object_pose(ws), obj_pose) if obj_pose is not None else np.inf
+        cost = np.inf
+        if needs_all_registrations(spec.selection_strategy) or len(segments) == 1:
+            fitted[j] = registrar.register(seg, ws, now)
+            cost = fitted[j][1]
+        cands.append(Candidate(j, cost, dist))
+    choice = select(spec.selection_strategy, cands, spec.selection_k, rng)
+    if choice not in fitted:
+        fitted[choice] = registrar.register(segments[choice], windows[choice][0], now)
+    warp, cost = fitted[choice]
+    reg_s = time.perf_counter() - t0
+    seg = segments[choice]
+    ws, we = windows[choice]
+    poses, gripper = seg.window(ws, we)
+    offset = env.grasp_offset(arm) if config.grasp_point_warp else None
+    warped, valid = warp_poses(warp, poses, grasp_offset=offset, max_condition=config.max_condition)
+    record = SubtaskRecord(arm, i, spec.name, seg.episode_index, (ws, we), float(cost), len(segments), reg_s)
+    if not np.all(valid):
+        raise _Failure(WARP_REJECTED, where)
+    wp = interpolation(state.last_target, warped[0], state.last_gripper, spec.num_interpolation_steps)
+    wp = wp.then(hold(warped[0], state.last_gripper, spec.num_fixed_steps))
+    wp = add_action_noise(wp.then(Waypoints(warped, gripper)), spec.action_noise, rng)
+    return wp, record
+
+
+def run_attempt(env, library: SourceLibrary, config: GenerationConfig, attempt: int,
+                registrar: Registrar | None = None, record: bool = True) -> AttemptResult:
+    """Generate one episode in a fresh scene (seed from ``config.seed`` and ``attempt``)."""
+    t_start = time.perf_counter()
+    seed = attempt_seed(config.seed, attempt)
+    registrar = registrar or Registrar(config)
+    rng = np.random.default_rng([seed, 1])  # attempt randomness: offsets, selection, noise, point clouds
+    env.reset(seed, config.distribution)
+    states: dict[str, _ArmState] = {}
+    for arm in env.arms:
+        subtasks = tuple(config.subtask(s) for s in env.task_spec.subtasks(arm))
+        states[arm] = _ArmState(subtasks, sample_offsets(subtasks, rng, config.offsets),
+                                last_target=env.eef_pose(arm), last_gripper=env.gripper(arm))
+    frames: list[dict[str, Any]] | None = [] if record else None
+    records: list[SubtaskRecord] = []
+    sim_s = 0.0
+    steps = 0
+    off_track = 0
+    failure: _Failure | None = None
+    settle_left = config.settle_steps
+    try:
+        while True:
+            for arm, st in states.items():
+                if st.idle and st.next_subtask < len(st.subtasks):
+                    st.current = f"{arm}/{st.subtasks[st.next_subtask].name}"
+                    st.queue, rec = plan_subtask(env, library, config, registrar, arm, st, rng)
+                    st.pos = 0
+                    st.next_subtask += 1
+                    records.append(rec)
+            if all(st.finished for st in states.values()):
+                if settle_left <= 0:
+                    break
+                settle_left -= 1
+            if steps >= env.max_episode_steps:
+                raise _Failure(TIMEOUT, _current(states))
+            targets, grippers = {}, {}
+            for arm, st in states.items():
+                if not st.idle:
+                    st.last_target, st.last_gripper = st.queue.poses[st.pos], float(st.queue.gripper[st.pos])
+                    st.pos += 1
+                targets[arm], grippers[arm] = st.last_target, st.last_gripper
+            action = env.target_to_action(targets, grippers)
+            if frames is not None:
+                frames.append(make_frame(env, action, seed))
+            t0 = time.perf_counter()
+            env.step(action)
+            sim_s += time.perf_counter() - t0
+            steps += 1
+            err = max(np.linalg.norm(env.eef_pose(a)[:3, 3] - targets[a][:3, 3]) for a in env.arms)
+            off_track = off_track + 1 if err > config.tracking_threshold else 0
+            if off_track >= config.tracking_patience:
+                raise _Failure(TRACKING, _current(states))
+            reason = env.failure_reason()
+            if reason is not None:
+                raise _Failure(OBJECT_LOST if "lost" in reason or "drop" in reason else reason, _current(states))
+        success = bool(env.is_success())
+        if not success:
+            failure = _Failure(TASK_FAILURE, _current(states))
+    except _Failure as f:
+        failure, success = f, False
+    return AttemptResult(
+        attempt=attempt,
+        seed=seed,
+        success=success,
+        failure_reason=None if failure is None else failure.reason,
+        failure_subtask=None if failure is None else failure.where,
+        subtasks=records,
+        num_steps=steps,
+        registration_s=sum(r.registration_s for r in records),
+        sim_s=sim_s,
+        total_s=time.perf_counter() - t_start,
+        frames=frames,
+    )
+
+
+def _current(states: dict[str, _ArmState]) -> str | None:
+    names = [st.current for st in states.values() if st.current]
+    return ",".join(names) if names else None

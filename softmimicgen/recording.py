@@ -1,0 +1,101 @@
+"""Record episodes from a task env into frames, and scripted source demonstrations into a LeRobotDataset."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from softmimicgen.datasets import DatasetWriter, datagen_frame, dataset_features, env_sidecar
+
+
+def make_frame(env, action: np.ndarray, scene_seed: int, with_datagen: bool = True) -> dict[str, Any]:
+    """One dataset frame: the observation *before* ``action`` is applied, the action and the datagen features."""
+    frame = dict(env.observation())
+    frame["action"] = np.asarray(action, np.float32)
+    if with_datagen:
+        targets, grippers = env.action_to_target(action)
+        frame.update(datagen_frame(env, targets, grippers, scene_seed))
+    return frame
+
+
+def task_description(env) -> str:
+    """The natural-language task string stored with each frame (LeRobot's ``task``)."""
+    return getattr(env, "description", None) or env.name.replace("_", " ")
+
+
+@dataclass
+class RecordResult:
+    output: Path
+    num_demos: int
+    seeds: list[int]
+    failed_seeds: list[int]
+    wall_s: float
+
+
+def record_source(
+    task: str,
+    output: str | Path,
+    num_demos: int = 3,
+    seed: int = 0,
+    cameras: bool = True,
+    image_size: int = 84,
+    overwrite: bool = False,
+    max_tries_factor: int = 3,
+    show_progress: bool = True,
+) -> RecordResult:
+    """Record ``num_demos`` successful scripted demonstrations in the source distribution D.
+
+    Scene seeds are ``seed, seed + 1, ...``; a demonstration that fails its task is skipped (and reported), up to
+    ``max_tries_factor * num_demos`` tries. Writes a LeRobotDataset with datagen features at ``output``.
+    """
+    from softmimicgen.sim.registry import make_task
+
+    if num_demos < 1:
+        raise ValueError(f"--num_demos must be >= 1, got {num_demos}")
+    output = Path(output)
+    env = make_task(task, **camera_kwargs(cameras, image_size))
+    t0 = time.perf_counter()
+    seeds: list[int] = []
+    failed: list[int] = []
+    env.reset(seed, "source")
+    sidecar = {**env_sidecar(env), "kind": "source", "recorded_by": "scripted_demonstrator", "base_seed": seed}
+    writer = DatasetWriter(output, env.fps, dataset_features(env), sidecar=sidecar, overwrite=overwrite)
+    with writer, tqdm(total=num_demos, desc=f"record {task}", unit="demo", disable=not show_progress) as bar:
+        s = seed
+        while len(seeds) < num_demos and s < seed + max_tries_factor * num_demos:
+            frames = record_scripted_episode(env, s)
+            if frames is not None:
+                writer.write_episode(frames, task_description(env), {"seed": s, "kind": "source"})
+                seeds.append(s)
+                bar.update(1)
+            else:
+                failed.append(s)
+            s += 1
+        if len(seeds) < num_demos:
+            raise RuntimeError(f"the scripted demonstrator succeeded on only {len(seeds)} of {s - seed} seeds")
+    env.close()
+    return RecordResult(output, len(seeds), seeds, failed, time.perf_counter() - t0)
+
+
+def record_scripted_episode(env, seed: int) -> list[dict[str, Any]] | None:
+    """Run the task's scripted demonstrator from ``reset(seed, "source")``; frames if it succeeded, else None."""
+    env.reset(seed, "source")
+    demo = env.make_demonstrator(seed)
+    frames = []
+    for _ in range(env.max_episode_steps):
+        action = demo(env)
+        if action is None:
+            break
+        frames.append(make_frame(env, action, seed))
+        env.step(action)
+    return frames if frames and env.is_success() else None
+
+
+def camera_kwargs(cameras: bool, image_size: int) -> dict[str, Any]:
+    """Task-constructor arguments for cameras on (scene + wrist at ``image_size``) or off."""
+    return {"cameras": ("scene", "wrist") if cameras else (), "image_size": image_size}

@@ -1,0 +1,366 @@
+"""Seeded training and evaluation of policies on SoftMimicGen datasets, and the success-rate report.
+
+* ``record_scripted_dataset``: a small LeRobotDataset from a task's scripted demonstrator (tests, CPU smoke runs).
+* ``train_command`` / ``train``: ``lerobot-train`` for one (policy preset, seed) as a subprocess; checkpoints every
+  ``eval_freq`` steps land in ``<output_dir>/checkpoints/<step>/pretrained_model``.
+* ``evaluate_checkpoint``: rollouts of one checkpoint in the task env on D' (``distribution="target"``) through the
+  lerobot env plugin, with fixed seeds ``eval_seed + i`` (i < n_episodes) - the same episodes for every checkpoint.
+* ``summarize`` (pure): per seed the best checkpoint's success, the max over seeds (the SoftMimicGen paper's number)
+  and mean +- std over seeds (robomimic / MimicGen / Diffusion Policy convention).
+* ``run_seeds``: all of the above for several seeds, writing ``results.json``, ``results.md`` and
+  ``success_vs_step.png``.
+
+Success rates are fractions in [0, 1] throughout (the Markdown shows percent).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+from collections.abc import Iterable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+LEROBOT_PLUGIN = "softmimicgen.lerobot_plugin"
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# datasets
+# --------------------------------------------------------------------------------------------------------------------
+def record_scripted_dataset(
+    task: str,
+    root: str | Path,
+    num_episodes: int,
+    *,
+    repo_id: str = "local/scripted",
+    seed: int = 0,
+    distribution: str = "source",
+    task_kwargs: dict[str, Any] | None = None,
+    keep_failures: bool = False,
+) -> Path:
+    """Roll out ``task``'s scripted demonstrator from seeds ``seed, seed+1, ...`` and write the successful episodes
+    (``num_episodes`` of them) as a LeRobotDataset at ``root`` (must not exist). Returns ``root``."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from softmimicgen.sim.envs import make_task_env
+
+    env = make_task_env(task, **(task_kwargs or {}))
+    features = {k: dict(v, shape=tuple(v["shape"])) for k, v in env.features.items()}
+    ds = LeRobotDataset.create(repo_id, fps=int(env.fps), features=features, root=root, use_videos=False,
+                               robot_type=env.name)
+    try:
+        saved, s = 0, seed
+        while saved < num_episodes:
+            obs = env.reset(s, distribution)
+            demo = env.make_demonstrator(s)
+            s += 1
+            for _ in range(env.max_episode_steps):
+                action = demo(env)
+                if action is None:
+                    break
+                frame = {k: obs[k] for k in features if k != "action"}
+                frame["action"] = np.asarray(action, dtype=np.float32)
+                frame["task"] = env.name
+                ds.add_frame(frame)
+                obs = env.step(action)
+            if env.is_success() or keep_failures:
+                ds.save_episode()
+                saved += 1
+            else:
+                ds.clear_episode_buffer()
+            if s - seed > 20 * num_episodes + 20:
+                raise RuntimeError(f"demonstrator of {task} fails too often ({saved} of {s - seed} succeeded)")
+    finally:
+        ds.finalize()
+        env.close()
+    return Path(root)
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# training
+# --------------------------------------------------------------------------------------------------------------------
+@dataclass
+class TrainSpec:
+    """One training job: a policy preset on a dataset. ``policy_flags`` are lerobot-train flags (``--policy.*``,
+    ``--batch_size``...), e.g. from ``softmimicgen.policies.presets.policy_flags``."""
+
+    dataset_root: str
+    policy_flags: list[str]
+    steps: int
+    eval_freq: int
+    repo_id: str = "local/dataset"
+    batch_size: int | None = None
+    num_workers: int = 0
+    extra_flags: list[str] = field(default_factory=list)
+
+
+def _bin(name: str) -> str:
+    cand = Path(sys.executable).parent / name
+    return str(cand) if cand.exists() else name
+
+
+def train_command(spec: TrainSpec, seed: int, output_dir: str | Path) -> list[str]:
+    """The lerobot-train command line for one seed (checkpoint every ``eval_freq`` steps, no online eval)."""
+    cmd = [
+        _bin("lerobot-train"),
+        f"--env.discover_packages_path={LEROBOT_PLUGIN}",
+        f"--dataset.repo_id={spec.repo_id}",
+        f"--dataset.root={spec.dataset_root}",
+        *spec.policy_flags,
+        "--policy.push_to_hub=false",
+        f"--steps={spec.steps}",
+        f"--save_freq={spec.eval_freq}",
+        f"--log_freq={max(1, min(spec.eval_freq, 200))}",
+        f"--seed={seed}",
+        f"--num_workers={spec.num_workers}",
+        f"--output_dir={output_dir}",
+        "--wandb.enable=false",
+    ]
+    if spec.batch_size is not None:
+        cmd.append(f"--batch_size={spec.batch_size}")
+    return cmd + list(spec.extra_flags)
+
+
+def subprocess_env() -> dict[str, str]:
+    env = dict(os.environ)
+    env.setdefault("HF_HUB_OFFLINE", "1")
+    env.setdefault("OPENBLAS_NUM_THREADS", "1")
+    env.setdefault("MUJOCO_GL", "egl")
+    return env
+
+
+def train(spec: TrainSpec, seed: int, output_dir: str | Path, log_file: str | Path | None = None) -> Path:
+    """Run lerobot-train for one seed; returns ``output_dir``. Raises CalledProcessError with the log tail."""
+    output_dir = Path(output_dir)
+    if output_dir.exists():
+        shutil.rmtree(output_dir)  # lerobot-train refuses an existing output_dir without --resume
+    output_dir.parent.mkdir(parents=True, exist_ok=True)
+    log_path = Path(log_file) if log_file else output_dir.parent / f"{output_dir.name}.log"
+    with open(log_path, "w") as log:
+        proc = subprocess.run(train_command(spec, seed, output_dir), stdout=log, stderr=subprocess.STDOUT,
+                              env=subprocess_env())
+    if proc.returncode != 0:
+        tail = Path(log_path).read_text()[-3000:]
+        raise subprocess.CalledProcessError(proc.returncode, "lerobot-train", output=tail)
+    return output_dir
+
+
+def list_checkpoints(output_dir: str | Path) -> list[tuple[int, Path]]:
+    """(step, pretrained_model dir) of every checkpoint of a lerobot-train run, by step."""
+    found = []
+    for d in Path(output_dir, "checkpoints").glob("*/pretrained_model"):
+        if d.parent.name.isdigit():
+            found.append((int(d.parent.name), d))
+    return sorted(found)
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# evaluation
+# --------------------------------------------------------------------------------------------------------------------
+@dataclass
+class EvalSpec:
+    """Evaluation protocol: ``n_episodes`` rollouts with seeds ``eval_seed + i`` in ``task`` on ``distribution``."""
+
+    task: str
+    n_episodes: int = 50
+    eval_seed: int = 100_000
+    batch_size: int = 1
+    distribution: str = "target"
+    cameras: str = "all"
+    task_kwargs: dict[str, Any] = field(default_factory=dict)
+    policy_overrides: dict[str, Any] = field(default_factory=dict)
+
+
+def evaluate_checkpoint(checkpoint: str | Path, spec: EvalSpec, device: str = "cpu") -> dict[str, Any]:
+    """Roll out a saved policy (``pretrained_model`` dir) in the task env through the lerobot env plugin.
+
+    Returns ``{"success_rate": float in [0, 1], "successes": [bool], "seeds": [int]}``. The torch RNG is seeded
+    with ``eval_seed`` so stochastic policies give the same result every time.
+    """
+    import torch
+    from lerobot.configs import PreTrainedConfig
+    from lerobot.envs.factory import make_env, make_env_pre_post_processors
+    from lerobot.envs.utils import close_envs
+    from lerobot.policies.factory import make_policy, make_pre_post_processors
+    from lerobot.scripts.lerobot_eval import eval_policy
+    from lerobot.utils.random_utils import set_seed
+
+    import softmimicgen.lerobot_plugin  # noqa: F401 - registers env + policy
+    from softmimicgen.sim.envs.lerobot_env import SoftMimicGenEnvConfig
+
+    env_cfg = SoftMimicGenEnvConfig(task=spec.task, distribution=spec.distribution, cameras=spec.cameras,
+                                    task_kwargs=dict(spec.task_kwargs))
+    policy_cfg = PreTrainedConfig.from_pretrained(str(checkpoint))
+    policy_cfg.pretrained_path = Path(checkpoint)
+    policy_cfg.device = device
+    for key, value in spec.policy_overrides.items():
+        setattr(policy_cfg, key, value)
+    set_seed(spec.eval_seed)
+    envs = make_env(env_cfg, n_envs=spec.batch_size)
+    try:
+        policy = make_policy(policy_cfg, env_cfg=env_cfg)
+        policy.eval()
+        pre, post = make_pre_post_processors(
+            policy_cfg=policy_cfg, pretrained_path=str(checkpoint),
+            preprocessor_overrides={"device_processor": {"device": device}},
+        )
+        env_pre, env_post = make_env_pre_post_processors(env_cfg=env_cfg, policy_cfg=policy_cfg)
+        vec_env = next(iter(next(iter(envs.values())).values()))
+        with torch.no_grad():
+            info = eval_policy(vec_env, policy, env_pre, env_post, pre, post, n_episodes=spec.n_episodes,
+                               start_seed=spec.eval_seed)
+    finally:
+        close_envs(envs)
+    episodes = info["per_episode"][: spec.n_episodes]
+    successes = [bool(e["success"]) for e in episodes]
+    return {
+        "success_rate": float(np.mean(successes)) if successes else 0.0,
+        "successes": successes,
+        "seeds": [int(e["seed"]) for e in episodes],
+    }
+
+
+def eval_cli_command(checkpoint: str | Path, spec: EvalSpec, output_dir: str | Path) -> list[str]:
+    """The equivalent ``lerobot-eval`` command line (writes ``<output_dir>/eval_info.json``)."""
+    return [
+        _bin("lerobot-eval"),
+        f"--env.discover_packages_path={LEROBOT_PLUGIN}",
+        "--env.type=softmimicgen",
+        f"--env.task={spec.task}",
+        f"--env.distribution={spec.distribution}",
+        f"--env.cameras={spec.cameras}",
+        f"--policy.path={checkpoint}",
+        "--policy.device=cpu",
+        f"--eval.n_episodes={spec.n_episodes}",
+        f"--eval.batch_size={spec.batch_size}",
+        f"--seed={spec.eval_seed}",
+        f"--output_dir={output_dir}",
+    ]
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# report (pure functions)
+# --------------------------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class EvalRecord:
+    """Success rate (fraction) of one checkpoint (``step``) of one training ``seed``."""
+
+    seed: int
+    step: int
+    success: float
+
+
+def best_per_seed(records: Iterable[EvalRecord]) -> dict[int, EvalRecord]:
+    """Each seed's best checkpoint (highest success; the earliest step on ties)."""
+    best: dict[int, EvalRecord] = {}
+    for r in sorted(records, key=lambda r: (r.seed, r.step)):
+        if r.seed not in best or r.success > best[r.seed].success:
+            best[r.seed] = r
+    return best
+
+
+def summarize(records: Sequence[EvalRecord]) -> dict[str, Any]:
+    """Report over seeds: ``per_seed`` best {seed: {step, success}}, ``max`` (paper), ``mean`` and ``std``
+    (population std over seeds, ddof=0, as robomimic), ``last_mean`` (mean of the last checkpoints)."""
+    best = best_per_seed(records)
+    if not best:
+        return {"per_seed": {}, "max": math.nan, "mean": math.nan, "std": math.nan, "last_mean": math.nan,
+                "num_seeds": 0}
+    values = np.array([b.success for b in best.values()])
+    last: dict[int, EvalRecord] = {}
+    for r in records:
+        if r.seed not in last or r.step > last[r.seed].step:
+            last[r.seed] = r
+    return {
+        "per_seed": {int(s): {"step": b.step, "success": b.success} for s, b in sorted(best.items())},
+        "max": float(values.max()),
+        "mean": float(values.mean()),
+        "std": float(values.std()),
+        "last_mean": float(np.mean([r.success for r in last.values()])),
+        "num_seeds": len(best),
+    }
+
+
+def markdown_table(rows: dict[str, dict[str, Any]], title: str = "") -> str:
+    """Markdown table of several summaries: ``rows[name] = summarize(...)``. Percent, 1 decimal."""
+    lines = [f"### {title}", ""] if title else []
+    lines += ["| run | max over seeds (paper) | mean ± std over seeds | best per seed (step) |",
+              "|---|---|---|---|"]
+    for name, s in rows.items():
+        per = ", ".join(f"s{seed}: {100 * v['success']:.1f} (@{v['step']})" for seed, v in s["per_seed"].items())
+        lines.append(f"| {name} | {100 * s['max']:.1f} | {100 * s['mean']:.1f} ± {100 * s['std']:.1f} | {per} |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_success(curves: dict[str, Sequence[EvalRecord]], path: str | Path, title: str = "") -> Path:
+    """Success (%) vs training step, one line per (run, seed). Writes a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for name, records in curves.items():
+        for seed in sorted({r.seed for r in records}):
+            pts = sorted((r.step, r.success) for r in records if r.seed == seed)
+            ax.plot([p[0] for p in pts], [100 * p[1] for p in pts], marker="o", label=f"{name} s{seed}")
+    ax.set_xlabel("training step")
+    ax.set_ylabel("success (%)")
+    ax.set_ylim(-2, 102)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# seeds
+# --------------------------------------------------------------------------------------------------------------------
+def run_seeds(
+    name: str,
+    train_spec: TrainSpec,
+    eval_spec: EvalSpec,
+    output_dir: str | Path,
+    seeds: Sequence[int] = (0, 1, 2),
+    skip_training: bool = False,
+) -> dict[str, Any]:
+    """Train ``train_spec`` for every seed, evaluate every checkpoint with ``eval_spec`` and write
+    ``results.json`` / ``results.md`` / ``success_vs_step.png`` to ``output_dir``; returns the results dict."""
+    from tqdm import tqdm
+
+    output_dir = Path(output_dir)
+    output_dir.mkdir(parents=True, exist_ok=True)
+    records: list[EvalRecord] = []
+    episodes: list[dict[str, Any]] = []
+    for seed in seeds:
+        run_dir = output_dir / f"seed{seed}"
+        if not skip_training:
+            train(train_spec, seed, run_dir)
+        for step, ckpt in tqdm(list_checkpoints(run_dir), desc=f"{name} seed {seed} eval"):
+            res = evaluate_checkpoint(ckpt, eval_spec)
+            records.append(EvalRecord(seed, step, res["success_rate"]))
+            episodes.append({"seed": seed, "step": step, **res})
+    summary = summarize(records)
+    results = {
+        "name": name,
+        "train": asdict(train_spec),
+        "eval": asdict(eval_spec),
+        "records": [asdict(r) for r in records],
+        "episodes": episodes,
+        "summary": summary,
+    }
+    (output_dir / "results.json").write_text(json.dumps(results, indent=2))
+    (output_dir / "results.md").write_text(markdown_table({name: summary}, title=name))
+    plot_success({name: records}, output_dir / "success_vs_step.png", title=name)
+    print(f"{name}: max {100 * summary['max']:.1f}%  mean {100 * summary['mean']:.1f} ± {100 * summary['std']:.1f}%")
+    return results
