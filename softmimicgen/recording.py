@@ -98,4 +98,4 @@ def record_scripted_episode(env, seed: int) -> list[dict[str, Any]] | None:
 
 def camera_kwargs(cameras: bool, image_size: int) -> dict[str, Any]:
     """Task-constructor arguments for cameras on (scene + wrist at ``image_size``) or off."""
-    return {"cameras": ("scene", "wrist") if cameras else (), "image_size": image_size}
+    return {"cameras": ("scene", "wrist") if cameras else (), "image_size": (image_size, image_size)}

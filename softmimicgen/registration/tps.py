@@ -32,6 +32,7 @@ import numpy as np
 import scipy.linalg
 
 from softmimicgen.registration._checks import as_axis_coefs, as_points, as_query, as_weights
+from softmimicgen.registration._linalg import cholesky_lower, cholesky_solve, kernel_matrix, projected_spd
 from softmimicgen.registration.base import Warp
 from softmimicgen.registration.kernels import sq_dists, tps_kernel, tps_kernel_grad_factor
 
@@ -137,21 +138,17 @@ class _Prepared:
         q1, dinv = solver._q1, 1.0 / weights
         s = solver._k.copy()
         s[np.diag_indices_from(s)] += bend * dinv
-        u = s @ q1  # (N, r)
-        v = u - q1 @ (0.5 * (q1.T @ u) + 0.5 * solver._shift * np.eye(q1.shape[1]))
-        phat = s - q1 @ v.T - v @ q1.T
-        try:
-            self.chol = scipy.linalg.cho_factor(phat, lower=True, overwrite_a=True, check_finite=False)
-        except np.linalg.LinAlgError as exc:
+        self.t_mat = q1.T @ s  # Q1^T S, (r, N)
+        self.chol = cholesky_lower(projected_spd(s, q1, solver._shift))
+        if self.chol is None:
             raise ValueError(
                 "TPS system is singular: the nodes contain (near-)duplicates and bend_coef is 0; use bend_coef > 0"
-            ) from exc
+            )
         self.weights, self.bend = weights, bend
-        self.t_mat = u.T  # Q1^T S, (r, N)
         r = q1.shape[1]
         if solver._y is not None:
             dy = dinv[:, None] * solver._y
-            self.g = scipy.linalg.cho_solve(self.chol, solver._project(dy), check_finite=False)
+            self.g = cholesky_solve(self.chol, solver._project(dy))
             c_mat = self.t_mat @ self.g - q1.T @ dy
         else:
             self.g = np.zeros((len(q1), r))
@@ -195,7 +192,7 @@ class TPSSolver:
         self._q1 = np.hstack([np.full((n, 1), 1.0 / np.sqrt(n)), u[:, :rank]])
         self._x1 = np.hstack([np.ones((n, 1)), a])
         self._r1 = self._q1.T @ self._x1  # (r, 4), [1 a] = Q1 R1
-        self._k = tps_kernel(sq_dists(a, a))
+        self._k = kernel_matrix(a)
         self._shift = max(float(np.abs(self._k).max()), 1e-12)
         self._y = self._coupling() if np.any(self._rot > 0) else None
         self._prepared: _Prepared | None = None
@@ -213,21 +210,19 @@ class TPSSolver:
         """``Y = Q1 - Khat^-1 Pi K Q1`` (N, r): needed only when the rotation penalty is on."""
         q1, k = self._q1, self._k
         kq = k @ q1
-        v = kq - q1 @ (0.5 * (q1.T @ kq) + 0.5 * self._shift * np.eye(q1.shape[1]))
-        khat = k - q1 @ v.T - v @ q1.T
         ridge = 0.0
-        scale = self._shift
         for _ in range(8):
-            try:
-                chol = scipy.linalg.cho_factor(
-                    khat + ridge * np.eye(len(k)) if ridge else khat, lower=True, check_finite=False
-                )
+            khat = k.copy()
+            if ridge:
+                khat[np.diag_indices_from(khat)] += ridge
+            chol = cholesky_lower(projected_spd(khat, q1, self._shift))
+            if chol is not None:
                 break
-            except np.linalg.LinAlgError:  # near-duplicate nodes: K is only semi-definite there
-                ridge = scale * 1e-12 if ridge == 0.0 else ridge * 100.0
+            # near-duplicate nodes: K is only semi-definite there; a tiny ridge picks the minimum-norm answer
+            ridge = self._shift * 1e-12 if ridge == 0.0 else ridge * 100.0
         else:
             raise ValueError("TPS kernel matrix is singular: remove duplicate source nodes")
-        return q1 - scipy.linalg.cho_solve(chol, self._project(kq), check_finite=False)
+        return q1 - cholesky_solve(chol, self._project(kq))
 
     def _prepare(self, weights: np.ndarray, bend: float) -> _Prepared:
         p = self._prepared
@@ -258,7 +253,7 @@ class TPSSolver:
             b_fit = (b - pre_t) @ pre_rot  # R^T (b - t)
         else:
             pre_rot, pre_t, b_fit = None, None, b
-        w_b = scipy.linalg.cho_solve(prep.chol, self._project(b_fit), check_finite=False)
+        w_b = cholesky_solve(prep.chol, self._project(b_fit))
         h = self._q1.T @ b_fit - prep.t_mat @ w_b
         sol = scipy.linalg.lu_solve(prep.small_lu, np.vstack([h, prep.rhs_rot]), check_finite=False)
         m, beta = sol[:4], sol[4:]

@@ -1,0 +1,85 @@
+"""The dataset writer never leaves a half-written dataset that looks complete; merges keep provenance aligned."""
+
+import json
+
+import numpy as np
+import pytest
+
+from softmimicgen.datasets import (
+    DatasetError,
+    DatasetWriter,
+    check_dataset,
+    keep_first_episodes,
+    merge_datasets,
+    partial_path,
+    read_frames,
+    read_provenance,
+)
+
+FEATURES = {
+    "observation.state": {"dtype": "float32", "shape": (3,), "names": None},
+    "action": {"dtype": "float32", "shape": (2,), "names": None},
+    "datagen.scene_seed": {"dtype": "int64", "shape": (1,), "names": None},
+}
+
+
+def _episode(seed: int, length: int = 12) -> list[dict]:
+    return [{"observation.state": np.full(3, seed + t / 100, np.float32), "action": np.zeros(2, np.float32),
+             "datagen.scene_seed": np.array([seed])} for t in range(length)]
+
+
+def _write(root, seeds, **kw):
+    with DatasetWriter(root, 20, FEATURES, sidecar={"task": "unit"}, **kw) as w:
+        for s in seeds:
+            w.write_episode(_episode(s), "unit task", {"seed": s})
+    return root
+
+
+def test_writer_renames_when_complete_and_refuses_overwrite(tmp_path):
+    root = _write(tmp_path / "ds", [3, 4])
+    assert root.exists() and not partial_path(root).exists()
+    info = check_dataset(root)
+    assert info["total_episodes"] == 2 and info["total_frames"] == 24
+    assert [r["seed"] for r in read_provenance(root)] == [3, 4]
+    assert json.loads((root / "meta" / "softmimicgen.json").read_text())["num_episodes"] == 2
+    with pytest.raises(DatasetError, match="already exists"):
+        _write(root, [5])
+    _write(root, [5], overwrite=True)
+    assert [r["seed"] for r in read_provenance(root)] == [5]
+
+
+def test_exception_leaves_nothing_that_looks_complete(tmp_path):
+    root = tmp_path / "ds"
+    with pytest.raises(RuntimeError, match="boom"):
+        with DatasetWriter(root, 20, FEATURES) as w:
+            w.write_episode(_episode(1), "t")
+            raise RuntimeError("boom")
+    assert not root.exists() and not partial_path(root).exists()
+    with pytest.raises(DatasetError, match="no dataset"):
+        check_dataset(root)
+
+
+def test_check_dataset_detects_unfinished_and_corrupt(tmp_path):
+    root = _write(tmp_path / "ds", [1])
+    partial = partial_path(tmp_path / "other")
+    partial.mkdir()
+    with pytest.raises(DatasetError, match="unfinished"):
+        check_dataset(tmp_path / "other")
+    data = sorted((root / "data").glob("*/*.parquet"))[0]
+    data.write_bytes(data.read_bytes()[:-20])  # cut the footer, as a kill -9 mid-write does
+    with pytest.raises(DatasetError, match="corrupt or unfinalized"):
+        check_dataset(root)
+
+
+def test_merge_keeps_order_and_provenance_and_cut(tmp_path):
+    a = _write(tmp_path / "a", [10, 11])
+    b = _write(tmp_path / "b", [20, 21, 22])
+    cut = keep_first_episodes(b, 2, tmp_path / "b_cut")
+    assert [r["seed"] for r in read_provenance(cut)] == [20, 21]
+    merged = merge_datasets([a, cut], tmp_path / "merged", {"task": "unit"})
+    prov = read_provenance(merged)
+    assert [r["seed"] for r in prov] == [10, 11, 20, 21]
+    assert [r["episode_index"] for r in prov] == [0, 1, 2, 3]
+    frames = read_frames(merged, ["datagen.scene_seed", "episode_index"])
+    per_episode = {int(e): int(np.ravel(s)[0]) for e, s in zip(frames["episode_index"], frames["datagen.scene_seed"], strict=True)}
+    assert per_episode == {0: 10, 1: 11, 2: 20, 3: 21}  # the sidecar agrees with the frames after the merge
