@@ -39,6 +39,7 @@ DATAGEN_PREFIX = "datagen."
 
 log = logging.getLogger(__name__)
 os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1 prints its whole config per video at the default level
+os.environ.setdefault("HF_DATASETS_DISABLE_PROGRESS_BARS", "1")  # one progress bar per run is ours, not per episode
 VIDEO_BACKEND = "pyav"  # torchcodec needs system FFmpeg libraries that most CPU machines lack
 
 
@@ -183,7 +184,10 @@ class DatasetWriter:
 
     def _dataset(self):
         if self._ds is None:
+            import av
             from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+            av.logging.set_level(av.logging.ERROR)  # libav's per-file "second pass" notes
 
             self._ds = LeRobotDataset.create(
                 repo_id=self.repo_id,

@@ -32,6 +32,7 @@ MODES = ("soft", "soft-rpm", "mimicgen")
 WARP_REJECTED = "warp_rejected"
 TRACKING = "ik_tracking_failure"
 OBJECT_LOST = "object_lost"
+GRASP_MISSED = "grasp_missed"
 TASK_FAILURE = "task_failure"
 TIMEOUT = "step_limit"
 
@@ -58,6 +59,7 @@ class GenerationConfig:
     grasp_point_warp: bool = True  # warp the grasp point, not the wrist
     tracking_threshold: float = 0.06  # m; eef-target distance that counts as a tracking failure ...
     tracking_patience: int = 10  # ... for this many consecutive steps
+    grasp_patience: int = 10  # steps after a close command by which the env must report a grasp
     max_condition: float = 10.0  # reject warps whose Jacobian condition number exceeds this
     rpm_points: int = 200  # point-cloud size in soft-rpm mode
     registration: dict[str, Any] = field(default_factory=dict)  # fit settings passed to the registration
@@ -115,6 +117,7 @@ class AttemptResult:
     success: bool
     failure_reason: str | None
     failure_subtask: str | None  # "<arm>/<subtask name>"
+    failure_detail: str | None  # the task's own reason (``env.failure_reason()``) for a task failure
     subtasks: list[SubtaskRecord]
     num_steps: int
     registration_s: float
@@ -144,9 +147,38 @@ class AttemptResult:
 
 
 class _Failure(Exception):
-    def __init__(self, reason: str, where: str | None) -> None:
+    def __init__(self, reason: str, where: str | None, detail: str | None = None) -> None:
         super().__init__(reason)
-        self.reason, self.where = reason, where
+        self.reason, self.where, self.detail = reason, where, detail
+
+
+class GraspMonitor:
+    """Per arm: a close command must produce a grasp within ``patience`` steps and keep it until the next open.
+
+    Works with any task whose ``is_grasping(arm)`` returns a bool; does nothing when it returns None.
+    """
+
+    def __init__(self, arms: tuple[str, ...], patience: int) -> None:
+        self.patience = patience
+        self.closed_for = dict.fromkeys(arms, 0)
+        self.held = dict.fromkeys(arms, False)
+
+    def update(self, env, grippers: dict[str, float]) -> str | None:
+        for arm, g in grippers.items():
+            if g < 0.5:
+                self.closed_for[arm], self.held[arm] = 0, False
+                continue
+            self.closed_for[arm] += 1
+            grasping = env.is_grasping(arm)
+            if grasping is None:
+                continue
+            if grasping:
+                self.held[arm] = True
+            elif self.held[arm]:
+                return OBJECT_LOST
+            elif self.closed_for[arm] > self.patience:
+                return GRASP_MISSED
+        return None
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -297,6 +329,7 @@ def run_attempt(env, library: SourceLibrary, config: GenerationConfig, attempt: 
     sim_s = 0.0
     steps = 0
     off_track = 0
+    grasp = GraspMonitor(tuple(env.arms), config.grasp_patience)
     failure: _Failure | None = None
     settle_left = config.settle_steps
     try:
@@ -331,12 +364,12 @@ def run_attempt(env, library: SourceLibrary, config: GenerationConfig, attempt: 
             off_track = off_track + 1 if err > config.tracking_threshold else 0
             if off_track >= config.tracking_patience:
                 raise _Failure(TRACKING, _current(states))
-            reason = env.failure_reason()
-            if reason is not None:
-                raise _Failure(OBJECT_LOST if "lost" in reason or "drop" in reason else reason, _current(states))
+            lost = grasp.update(env, grippers)
+            if lost is not None:
+                raise _Failure(lost, _current(states))
         success = bool(env.is_success())
         if not success:
-            failure = _Failure(TASK_FAILURE, _current(states))
+            failure = _Failure(TASK_FAILURE, _current(states), env.failure_reason())
     except _Failure as f:
         failure, success = f, False
     return AttemptResult(
@@ -345,6 +378,7 @@ def run_attempt(env, library: SourceLibrary, config: GenerationConfig, attempt: 
         success=success,
         failure_reason=None if failure is None else failure.reason,
         failure_subtask=None if failure is None else failure.where,
+        failure_detail=None if failure is None else failure.detail,
         subtasks=records,
         num_steps=steps,
         registration_s=sum(r.registration_s for r in records),

@@ -223,7 +223,7 @@ def generate(run: RunConfig) -> dict[str, Any]:
     num_shards = math.ceil(run.max_attempts / run.shard_size)
     t0 = time.perf_counter()
     executor = make_executor(run.workers)
-    progress_q = _progress_queue(run.workers)
+    progress_q, manager = _progress_queue(run.workers)
     pending: dict[Future, int] = {}
     attempts_done = sum(len(r["attempts"]) for r in done.values())
     succ_done = sum(r["num_success"] for r in done.values())
@@ -260,15 +260,19 @@ def generate(run: RunConfig) -> dict[str, Any]:
     finally:
         bar.close()
         executor.shutdown(cancel=interrupted or bool(pending))
+        if manager is not None:
+            manager.shutdown()
     return finish(run, work, done, num_shards, time.perf_counter() - t0)
 
 
 def _progress_queue(workers: int):
+    """A queue the workers report each finished attempt on (a Manager queue crosses spawned processes)."""
     if workers == 0:
-        return queue.SimpleQueue()
+        return queue.SimpleQueue(), None
     import multiprocessing as mp
 
-    return mp.get_context("spawn").Manager().Queue()
+    manager = mp.get_context("spawn").Manager()
+    return manager.Queue(), manager
 
 
 def _drain(q, bar) -> int:

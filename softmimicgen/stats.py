@@ -14,6 +14,7 @@ def compute_stats(records: list[dict[str, Any]], wall_s: float, workers: int, ex
     n = len(records)
     succ = [r for r in records if r["success"]]
     by_reason = Counter(r["failure_reason"] for r in records if not r["success"])
+    by_detail = Counter(r.get("failure_detail") for r in records if not r["success"] and r.get("failure_detail"))
     by_subtask: dict[str, Counter] = defaultdict(Counter)
     for r in records:
         if not r["success"]:
@@ -33,6 +34,7 @@ def compute_stats(records: list[dict[str, Any]], wall_s: float, workers: int, ex
         "success_rate": len(succ) / n if n else 0.0,
         "failures_by_reason": dict(by_reason),
         "failures_by_subtask": {k: dict(v) for k, v in by_subtask.items()},
+        "task_failure_details": dict(by_detail),
         "wall_time_s": wall_s,
         "workers": workers,
         "attempts_per_minute": 60.0 * n / wall_s if wall_s > 0 else None,
@@ -97,6 +99,8 @@ def plot_stats(records: list[dict[str, Any]], path: str | Path, title: str = "")
     if reasons:
         names, counts = zip(*sorted(reasons.items(), key=lambda kv: -kv[1]), strict=True)
         ax[2].barh(names, counts, color="tab:red")
+    else:
+        ax[2].text(0.5, 0.5, "no failures", ha="center", va="center", transform=ax[2].transAxes)
     ax[2].set(xlabel="attempts", title="failure reasons")
     fig.suptitle(title)
     fig.tight_layout()

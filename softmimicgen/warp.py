@@ -67,9 +67,9 @@ def warp_poses(
     if grasp_offset is None:
         offset = np.zeros((len(arr), 3))
     else:
-        offset = np.broadcast_to(np.asarray(grasp_offset, dtype=np.float64), (len(arr), 3)) if np.ndim(
-            grasp_offset
-        ) == 1 else np.asarray(grasp_offset, dtype=np.float64)
+        offset = np.asarray(grasp_offset, dtype=np.float64)
+        if offset.shape == (3,):
+            offset = np.broadcast_to(offset, (len(arr), 3))
         if offset.shape != (len(arr), 3) or not np.all(np.isfinite(offset)):
             raise ValueError(f"grasp_offset must be finite with shape (3,) or ({len(arr)}, 3)")
     grasp = pos + np.einsum("tij,tj->ti", rot, offset)

@@ -81,5 +81,6 @@ def test_merge_keeps_order_and_provenance_and_cut(tmp_path):
     assert [r["seed"] for r in prov] == [10, 11, 20, 21]
     assert [r["episode_index"] for r in prov] == [0, 1, 2, 3]
     frames = read_frames(merged, ["datagen.scene_seed", "episode_index"])
-    per_episode = {int(e): int(np.ravel(s)[0]) for e, s in zip(frames["episode_index"], frames["datagen.scene_seed"], strict=True)}
+    pairs = zip(frames["episode_index"], frames["datagen.scene_seed"], strict=True)
+    per_episode = {int(e): int(np.ravel(s)[0]) for e, s in pairs}
     assert per_episode == {0: 10, 1: 11, 2: 20, 3: 21}  # the sidecar agrees with the frames after the merge

@@ -35,6 +35,7 @@ from softmimicgen.registration._checks import as_axis_coefs, as_points, as_query
 from softmimicgen.registration._linalg import cholesky_lower, cholesky_solve, kernel_matrix, projected_spd
 from softmimicgen.registration.base import Warp
 from softmimicgen.registration.kernels import sq_dists, tps_kernel, tps_kernel_grad_factor
+from softmimicgen.registration.normals import NormalAugmentation
 
 #: Singular values of the centred nodes below this fraction of the largest count as a flat direction.
 RANK_RTOL = 1e-8
@@ -49,18 +50,25 @@ class TPSSettings:
         rot_coef: per-input-axis penalty ``r_j`` on ``|A[:, j] - e_j|^2`` (scalar or (x, y, z)).
         weights: per-node residual weights ``w_i`` (N,), ``None`` = uniform ``1/N``.
         prealign: first fit a yaw (about world z) + translation, then the spline relative to it; the rotation
-            penalty then pulls ``A`` towards that yaw instead of the identity.
+            penalty then pulls ``A`` towards that yaw instead of the identity (exact for yaw moves; without it
+            lambda = 1e-5 lets the kernel part absorb half of a 25 degree yaw).
+        normal_offset: if > 0 (metres), add virtual nodes this far along the source and target surface normals
+            (see :mod:`softmimicgen.registration.normals`) so the warp also rotates the out-of-surface direction
+            (matters for poses above a folded cloth warped from a flat one).  0 = off.
     """
 
     bend_coef: float = 1e-5
     rot_coef: float | tuple[float, float, float] = (1e-4, 1e-4, 1e-1)
     weights: np.ndarray | None = None
-    prealign: bool = False
+    prealign: bool = True
+    normal_offset: float = 0.0
 
     def __post_init__(self) -> None:
         if not np.isfinite(self.bend_coef) or self.bend_coef < 0:
             raise ValueError(f"bend_coef must be finite and >= 0, got {self.bend_coef!r}")
         as_axis_coefs(self.rot_coef, "rot_coef")
+        if not np.isfinite(self.normal_offset) or self.normal_offset < 0:
+            raise ValueError(f"normal_offset must be finite and >= 0, got {self.normal_offset!r}")
 
 
 def resolve_settings(settings: TPSSettings | None, overrides: dict) -> TPSSettings:
@@ -182,10 +190,18 @@ class TPSSolver:
     def __init__(self, source_points: np.ndarray, settings: TPSSettings | None = None, **overrides) -> None:
         self.settings = resolve_settings(settings, overrides)
         a = as_points(source_points, "source_points", min_points=4)
-        n = len(a)
         self.nodes = a
         self._rot = as_axis_coefs(self.settings.rot_coef, "rot_coef")
-        self._weights = as_weights(self.settings.weights, n, "weights")
+        self._weights = as_weights(self.settings.weights, len(a), "weights")
+        self._augment: NormalAugmentation | None = None
+        if self.settings.normal_offset > 0:
+            aug = NormalAugmentation(a, self.settings.normal_offset)
+            if aug.count:
+                self._augment = aug
+                a = np.vstack([a, aug.virtual_source])
+                self._weights = self._extend_weights(self._weights)
+        self._fit_nodes = a
+        n = len(a)
         centred = a - a.mean(axis=0)
         u, sv, _ = np.linalg.svd(centred, full_matrices=False)
         rank = int(np.count_nonzero(sv > RANK_RTOL * sv[0]))
@@ -196,6 +212,13 @@ class TPSSolver:
         self._shift = max(float(np.abs(self._k).max()), 1e-12)
         self._y = self._coupling() if np.any(self._rot > 0) else None
         self._prepared: _Prepared | None = None
+
+    def _extend_weights(self, weights: np.ndarray) -> np.ndarray:
+        """Real-node weights plus, for the virtual nodes, the weight of the node they were built from."""
+        if self._augment is None:
+            return weights
+        extra = weights[self._augment.mask]
+        return np.concatenate([weights, extra, extra])
 
     @property
     def rank(self) -> int:
@@ -243,13 +266,15 @@ class TPSSolver:
         b = as_points(target_points, "target_points")
         if b.shape != self.nodes.shape:
             raise ValueError(f"target_points must match source_points: expected ({n}, 3), got {b.shape}")
-        w = self._weights if weights is None else as_weights(weights, n, "weights")
+        w = self._weights if weights is None else self._extend_weights(as_weights(weights, n, "weights"))
+        if self._augment is not None:
+            b = np.vstack([b, self._augment.virtual_target(b)])
         bend = float(self.settings.bend_coef if bend_coef is None else bend_coef)
         if not np.isfinite(bend) or bend < 0:
             raise ValueError(f"bend_coef must be finite and >= 0, got {bend!r}")
         prep = self._prepare(w, bend)
         if self.settings.prealign:
-            pre_rot, pre_t = yaw_prealignment(self.nodes, b, w)
+            pre_rot, pre_t = yaw_prealignment(self._fit_nodes, b, w)
             b_fit = (b - pre_t) @ pre_rot  # R^T (b - t)
         else:
             pre_rot, pre_t, b_fit = None, None, b
@@ -268,7 +293,7 @@ class TPSSolver:
         linear, translation = m[1:].T, m[0]
         if pre_rot is not None:
             linear, translation, coeffs = pre_rot @ linear, pre_rot @ translation + pre_t, coeffs @ pre_rot.T
-        return TPSWarp(self.nodes, coeffs, linear, translation, terms)
+        return TPSWarp(self._fit_nodes, coeffs, linear, translation, terms)
 
 
 def fit_tps(
@@ -280,18 +305,25 @@ def fit_tps(
     rot_coef: float | tuple[float, float, float] | None = None,
     weights: np.ndarray | None = None,
     prealign: bool | None = None,
+    normal_offset: float | None = None,
 ) -> TPSWarp:
     """Fit a regularised thin-plate spline with known correspondences ``source_points[i] -> target_points[i]``.
 
     Args:
         source_points, target_points: ``(N, 3)`` in metres, N >= 4, same order.
         settings: :class:`TPSSettings`; the keyword arguments override single fields (defaults: lambda = 1e-5,
-            r = (1e-4, 1e-4, 1e-1), w = 1/N, no pre-alignment).
+            r = (1e-4, 1e-4, 1e-1), w = 1/N, yaw pre-alignment on).
 
     Returns:
         A :class:`TPSWarp` with ``cost`` = residual + bending + rotation penalty at the optimum.
     """
-    overrides = {"bend_coef": bend_coef, "rot_coef": rot_coef, "weights": weights, "prealign": prealign}
+    overrides = {
+        "bend_coef": bend_coef,
+        "rot_coef": rot_coef,
+        "weights": weights,
+        "prealign": prealign,
+        "normal_offset": normal_offset,
+    }
     src = as_points(source_points, "source_points", min_points=4)
     tgt = as_points(target_points, "target_points")
     if tgt.shape != src.shape:

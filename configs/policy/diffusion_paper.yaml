@@ -1,0 +1,27 @@
+# Diffusion Policy (Chi et al. 2023, CNN-based) on lerobot's `diffusion` policy, paper settings (GPU scale).
+# lerobot 0.6.1 defaults differ (horizon 64, 32 action steps, ImageNet download, batch norm): set explicitly.
+# EMA is not available in lerobot 0.6.1. DDPM 100 steps for training; evaluation overrides to DDIM (eval_policy).
+policy:
+  type: diffusion
+  n_obs_steps: 2
+  horizon: 16
+  n_action_steps: 8
+  drop_n_last_frames: 7
+  down_dims: [256, 512, 1024]
+  use_group_norm: true
+  pretrained_backbone_weights: null
+  crop_shape: [76, 76]
+  crop_is_random: true
+  spatial_softmax_num_keypoints: 32
+  noise_scheduler_type: DDPM
+  num_train_timesteps: 100
+  optimizer_lr: 0.0001
+  scheduler_warmup_steps: 500
+  normalization_mapping: {VISUAL: MEAN_STD, STATE: MIN_MAX, ENV: MIN_MAX, ACTION: MIN_MAX}
+eval_policy:
+  noise_scheduler_type: DDIM
+  num_inference_steps: 10
+batch_size: 64
+steps: 200000
+eval_freq: 10000
+eval_episodes: 50

@@ -1,0 +1,143 @@
+"""Simulation layer: registry, scene composition, controller, state save/restore, action round trip (all tasks).
+
+Skipped as a whole when the Franka model cannot be found (set MENAGERIE_ROOT to a Menagerie copy).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+_SHARED = Path(__file__).resolve().parents[2] / "shared" / "menagerie"
+if "MENAGERIE_ROOT" not in os.environ and _SHARED.is_dir():
+    os.environ["MENAGERIE_ROOT"] = str(_SHARED)
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from softmimicgen.sim.robots.panda import panda_available  # noqa: E402
+
+if not panda_available():
+    pytest.skip("Franka Panda model not found (set MENAGERIE_ROOT)", allow_module_level=True)
+
+from softmimicgen.sim.base import TaskEnv  # noqa: E402
+from softmimicgen.sim.registry import TASKS, make_task  # noqa: E402
+
+MY_TASKS = [t for t in ("franka_rope", "franka_cube_stack") if t in TASKS]
+_ENVS: dict[str, TaskEnv] = {}
+
+
+def _env(name: str) -> TaskEnv:
+    if name not in _ENVS:
+        _ENVS[name] = make_task(name, cameras=())
+    return _ENVS[name]
+
+
+def test_registry_lists_tasks_and_rejects_unknown():
+    assert {"franka_rope", "franka_cube_stack"} <= set(TASKS)
+    with pytest.raises(ValueError, match="franka_rope"):
+        make_task("no_such_task")
+
+
+@pytest.mark.parametrize("name", MY_TASKS)
+def test_builds_with_interface(name):
+    env = _env(name)
+    assert isinstance(env, TaskEnv)
+    assert env.n_substeps == 25 and env.fps == 20
+    obs = env.reset(0, "source")
+    feats = env.features
+    for key, value in obs.items():
+        assert key in feats, key
+        assert tuple(feats[key]["shape"]) == value.shape, key
+        assert value.dtype == np.float32
+    assert feats["action"]["shape"] == (10,)
+    assert obs["observation.state"].shape == (15,)
+    assert np.allclose(env.grasp_offset("arm"), 0.0)
+    meta = env.metadata()
+    assert meta["grasp_mode"] in ("attach", "pinch")
+    for arm in env.arms:
+        for sub in env.task_spec.subtasks(arm):
+            assert sub.object_ref in env.objects
+            assert sub.term_signal is None or sub.term_signal in env.subtask_signals()
+
+
+@pytest.mark.parametrize("name", MY_TASKS)
+def test_reset_is_deterministic_and_seed_dependent(name):
+    env = _env(name)
+    env.reset(3, "target")
+    s1, n1 = env.get_state(), {o: env.object_nodes(o) for o in env.objects}
+    env.reset(4, "target")
+    n_other = env.object_nodes(env.objects[0])
+    env.reset(3, "target")
+    assert np.array_equal(env.get_state(), s1)
+    for o in env.objects:
+        assert np.array_equal(env.object_nodes(o), n1[o])
+        assert env.object_nodes(o).shape == n1[o].shape
+    assert not np.allclose(n_other, n1[env.objects[0]])
+    assert not env.is_success()
+
+
+@pytest.mark.parametrize("name", MY_TASKS)
+def test_save_restore_round_trip(name):
+    env = _env(name)
+    env.reset(1, "source")
+    demo = env.make_demonstrator(1)
+    for _ in range(60):  # into the grasp phase (attachment / contacts active)
+        env.step(demo(env))
+    state = env.get_state()
+    actions = [demo(env) for _ in range(5)]
+    for a in actions:
+        env.step(a)
+    after = env.get_state()
+    nodes = env.object_nodes(env.objects[0])
+    env.set_state(state)
+    assert np.array_equal(env.get_state(), state)
+    for a in actions:
+        env.step(a)
+    assert np.array_equal(env.get_state(), after)
+    assert np.array_equal(env.object_nodes(env.objects[0]), nodes)
+
+
+@pytest.mark.parametrize("name", MY_TASKS)
+def test_action_round_trip(name):
+    env = _env(name)
+    env.reset(0)
+    pose = env.eef_pose("arm")
+    action = env.target_to_action({"arm": pose}, {"arm": 0.7})
+    assert action.dtype == np.float32 and action.shape == (10,)
+    targets, grippers = env.action_to_target(action)
+    assert np.allclose(targets["arm"], pose, atol=1e-6)
+    assert grippers["arm"] == pytest.approx(0.7)
+    assert np.allclose(env.target_to_action(targets, grippers), action, atol=1e-6)
+
+
+def test_controller_tracks_a_pose():
+    from softmimicgen.sim.controllers.waypoints import down_pose
+
+    env = _env(MY_TASKS[0])
+    env.reset(0)
+    target = down_pose(np.array([0.45, 0.1, 0.15]), 0.3)
+    for _ in range(40):
+        env.step(env.target_to_action({"arm": target}, {"arm": 0.0}))
+    pose = env.eef_pose("arm")
+    assert np.linalg.norm(pose[:3, 3] - target[:3, 3]) < 0.005
+    assert np.arccos(np.clip((np.trace(pose[:3, :3].T @ target[:3, :3]) - 1) / 2, -1, 1)) < 0.03
+
+
+def test_cameras_and_point_cloud():
+    env = make_task("franka_rope", cameras=("scene", "wrist"), image_size=(48, 64))
+    try:
+        obs = env.reset(0)
+        for cam in ("scene", "wrist"):
+            img = obs[f"observation.images.{cam}"]
+            assert img.shape == (48, 64, 3) and img.dtype == np.uint8
+            assert env.features[f"observation.images.{cam}"]["names"] == ["height", "width", "channels"]
+        cloud = env.object_point_cloud("rope", np.random.default_rng(0), 100)
+        assert cloud.shape == (100, 3)
+        nodes = env.object_nodes("rope")
+        dist = np.linalg.norm(cloud[:, None] - nodes[None], axis=2).min(axis=1)
+        assert np.median(dist) < 0.02
+        assert env.render(width=80, height=60).shape == (60, 80, 3)
+    finally:
+        env.close()
