@@ -26,6 +26,7 @@ import json
 import logging
 import os
 import shutil
+import warnings
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
@@ -40,6 +41,7 @@ DATAGEN_PREFIX = "datagen."
 log = logging.getLogger(__name__)
 os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1 prints its whole config per video at the default level
 os.environ.setdefault("HF_DATASETS_DISABLE_PROGRESS_BARS", "1")  # one progress bar per run is ours, not per episode
+warnings.filterwarnings("ignore", message="Cannot enable progress bars")
 VIDEO_BACKEND = "pyav"  # torchcodec needs system FFmpeg libraries that most CPU machines lack
 
 

@@ -17,7 +17,8 @@ def test_wheel_contains_every_package(tmp_path):
     expected = set()
     for folder, package in FOLDERS.items():
         for init in (ROOT / folder).rglob("__init__.py"):
-            expected.add(f"{package}/{init.parent.relative_to(ROOT / folder).as_posix()}/__init__.py".replace("/./", "/"))
+            sub = init.parent.relative_to(ROOT / folder).as_posix()
+            expected.add(f"{package}/{sub}/__init__.py".replace("/./", "/"))
     missing = sorted(e for e in expected if e not in names)
     assert not missing, f"packages missing from the wheel: {missing}"
     assert not any(n.startswith(("sim/", "policies/")) for n in names), "generic top-level names leaked"

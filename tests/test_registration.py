@@ -266,13 +266,20 @@ def test_cost_ranks_true_source_first():
         candidates = []
         for _ in range(4):
             deform = syn.Compose(
-                (syn.Fold(x_start=rng.uniform(-0.05, 0.05), radius=rng.uniform(0.15, 0.4)),
-                 syn.shear(rng.uniform(-0.3, 0.3)), syn.yaw_move(rng.uniform(-30, 30), (0, 0, 0)))
+                (
+                    syn.Fold(x_start=rng.uniform(-0.05, 0.05), radius=rng.uniform(0.15, 0.4)),
+                    syn.shear(rng.uniform(-0.3, 0.3)),
+                    syn.yaw_move(rng.uniform(-30, 30), (0, 0, 0)),
+                )
             )
             candidates.append(deform(nodes))
         true = int(rng.integers(4))
-        scene = syn.Compose((syn.shear(rng.uniform(-0.03, 0.03)), syn.yaw_move(rng.uniform(-90, 90),
-                             rng.uniform(-0.1, 0.1, 3) * [1, 1, 0])))(candidates[true])
+        scene = syn.Compose(
+            (
+                syn.shear(rng.uniform(-0.03, 0.03)),
+                syn.yaw_move(rng.uniform(-90, 90), rng.uniform(-0.1, 0.1, 3) * [1, 1, 0]),
+            )
+        )(candidates[true])
         scene = scene + 0.002 * rng.standard_normal(scene.shape)
         costs = [fit_tps(c, scene).cost for c in candidates]
         hits += int(np.argmin(costs) == true)

@@ -39,9 +39,7 @@ class RigidWarp(Warp):
         return jac[0] if single else jac
 
 
-def fit_rigid(
-    source_points: np.ndarray, target_points: np.ndarray, weights: np.ndarray | None = None
-) -> RigidWarp:
+def fit_rigid(source_points: np.ndarray, target_points: np.ndarray, weights: np.ndarray | None = None) -> RigidWarp:
     """Best rigid motion ``target ~ R source + t`` (Kabsch, known correspondences, weights default 1/N).
 
     Args:

@@ -31,10 +31,12 @@ class TPSRPMSettings:
 
     Attributes:
         n_iter: annealing steps (each fits f and g once).
-        bend_init, bend_final: lambda at the first / last step (geometric in between).
+        bend_init, bend_final: lambda at the first / last step (geometric in between; weights sum to ~1 per
+            cloud).  A stiff start (nearly affine) avoids locking into a one-row slide under large yaws.
         var_init: correspondence variance sigma^2 at the first step (m^2).
-        var_final: sigma^2 at the last step; ``None`` = squared median nearest-neighbour spacing of the
-            (downsampled) target cloud, clipped to [1e-6, var_init].
+        var_final: sigma^2 at the last step; ``None`` = 0.1 x the squared median nearest-neighbour spacing of the
+            (downsampled) target cloud, clipped to [1e-6, var_init] (a full spacing^2 blurs neighbours together and
+            left a 25 degree yaw ~2 cm off in the synthetic towel tests).
         rot_coef: per-axis rotation penalty of both splines.
         outlier_prior: affinity of every point to the outlier bin (compared with exp(-d^2 / 4 sigma^2)).
         outlier_frac: mass of the outlier bins as a fraction of the cloud sizes.
@@ -44,8 +46,8 @@ class TPSRPMSettings:
     """
 
     n_iter: int = 20
-    bend_init: float = 1e-2
-    bend_final: float = 1e-5
+    bend_init: float = 1.0
+    bend_final: float = 1e-4
     var_init: float = 1e-2
     var_final: float | None = None
     rot_coef: float | tuple[float, float, float] = (1e-4, 1e-4, 1e-1)
@@ -105,9 +107,7 @@ def farthest_point_sample(points: np.ndarray, count: int) -> np.ndarray:
     return np.sort(chosen)
 
 
-def sinkhorn_with_outliers(
-    affinity: np.ndarray, outlier_prior: float, outlier_frac: float, iters: int
-) -> np.ndarray:
+def sinkhorn_with_outliers(affinity: np.ndarray, outlier_prior: float, outlier_frac: float, iters: int) -> np.ndarray:
     """Balance an ``(n, m)`` affinity matrix with an outlier row and column; returns the ``(n, m)`` inlier part.
 
     Target marginals: each source row 1, each target column ``n/m``, outlier row and column ``outlier_frac * n``
@@ -172,7 +172,7 @@ def fit_tps_rpm(
     x = x_all[farthest_point_sample(x_all, cfg.max_points)]
     y = y_all[farthest_point_sample(y_all, cfg.max_points)]
     n, m = len(x), len(y)
-    var_final = cfg.var_final if cfg.var_final is not None else float(np.clip(_spacing_sq(y), 1e-6, cfg.var_init))
+    var_final = cfg.var_final if cfg.var_final is not None else float(np.clip(0.1 * _spacing_sq(y), 1e-6, cfg.var_init))
     bends = np.geomspace(cfg.bend_init, cfg.bend_final, cfg.n_iter)
     variances = np.geomspace(cfg.var_init, var_final, cfg.n_iter)
     solver_f = TPSSolver(x, rot_coef=cfg.rot_coef, prealign=cfg.prealign)

@@ -1,0 +1,143 @@
+"""``franka_towel`` and ``franka_jenga``: build, deterministic resets, scripted demos succeed, stable nodes, exact
+save/restore.
+
+Skipped as a whole when the Franka model cannot be found (set MENAGERIE_ROOT to a Menagerie copy).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+_SHARED = Path(__file__).resolve().parents[2] / "shared" / "menagerie"
+if "MENAGERIE_ROOT" not in os.environ and _SHARED.is_dir():
+    os.environ["MENAGERIE_ROOT"] = str(_SHARED)
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from softmimicgen.sim.robots.panda import panda_available  # noqa: E402
+
+if not panda_available():
+    pytest.skip("Franka Panda model not found (set MENAGERIE_ROOT)", allow_module_level=True)
+
+from softmimicgen.sim.objects.cloth import diagonal_mirror_pairs, fold_corners, grid_index  # noqa: E402
+from softmimicgen.sim.objects.jenga import block_corners_xy, rect_overlap  # noqa: E402
+from softmimicgen.sim.registry import make_task  # noqa: E402
+
+TASKS = ("franka_towel", "franka_jenga")
+_ENVS: dict[str, object] = {}
+
+
+def _env(name: str):
+    if name not in _ENVS:
+        _ENVS[name] = make_task(name, cameras=())
+    return _ENVS[name]
+
+
+def _run_demo(env, seed: int) -> list[dict[str, bool]]:
+    env.reset(seed, "source")
+    assert not env.is_success()
+    demo = env.make_demonstrator(seed)
+    signals = []
+    while (action := demo(env)) is not None:
+        env.step(action)
+        signals.append(env.subtask_signals())
+    assert len(signals) <= env.max_episode_steps
+    return signals
+
+
+# --- pure geometry helpers -----------------------------------------------------------------------------------------
+def test_mirror_pairs_and_corners():
+    pairs = diagonal_mirror_pairs(4)
+    assert pairs.shape == (6, 2)
+    assert (grid_index(0, 3, 4), grid_index(3, 0, 4)) in {tuple(p) for p in pairs}
+    assert fold_corners(10) == (9, 90)
+
+
+def test_rect_overlap():
+    a = block_corners_xy(np.zeros(2), 0.0, 0.1, 0.1)
+    assert rect_overlap(a, block_corners_xy(np.array([0.09, 0.0]), 0.3, 0.1, 0.03))
+    assert not rect_overlap(a, block_corners_xy(np.array([0.0, 0.08]), 0.0, 0.1, 0.03))
+
+
+# --- tasks -----------------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("name", TASKS)
+def test_build_and_deterministic_reset(name):
+    env = _env(name)
+    assert env.name == name
+    obs_a = env.reset(3, "source")
+    nodes_a = {o: env.object_nodes(o) for o in env.objects}
+    obs_b = env.reset(3, "source")
+    for key in obs_a:
+        assert np.array_equal(obs_a[key], obs_b[key]), key
+    for o in env.objects:
+        assert np.array_equal(nodes_a[o], env.object_nodes(o)), o
+    assert not env.is_success()
+    env.reset(4, "target")
+    assert not env.is_success()
+    feats = env.features
+    assert feats["observation.environment_state"]["shape"][0] == env.observation()[
+        "observation.environment_state"].shape[0]
+    for sub in env.task_spec.subtasks("arm"):
+        assert sub.object_ref in env.objects
+        assert sub.term_signal is None or sub.term_signal in env.subtask_signals()
+
+
+def test_towel_nodes_stable():
+    env = _env("franka_towel")
+    env.reset(0)
+    nodes = env.object_nodes("towel")
+    assert nodes.shape == (100, 3)
+    assert np.all(np.abs(nodes[:, 2] - env.towel.config.radius) < 0.003)  # flat on the table
+    assert env.env_node_indices.shape == (36,)
+    obs = env.observation()
+    assert np.allclose(obs["observation.environment_state"].reshape(-1, 3), nodes[env.env_node_indices], atol=1e-6)
+    env.reset(1, "target")
+    assert env.object_nodes("towel").shape == (100, 3)
+    assert env.env_node_indices.tolist() == sorted(env.env_node_indices.tolist())
+
+
+def test_jenga_nodes_stable():
+    env = _env("franka_jenga")
+    env.reset(0)
+    assert env.object_nodes("pink").shape == (14, 3)
+    assert env.object_nodes("tower").shape == (11, 3)
+    whip = env.object_nodes("whip")
+    assert whip.shape == (21, 3)
+    assert np.allclose(np.linalg.norm(np.diff(whip, axis=0), axis=1), env.whip.config.spacing, atol=1e-3)
+    assert whip[-1, 2] > 0.05  # the hanging whip clears the table at reset
+    assert env.subtask_signals()["tower_standing"]
+    pose = env.object_pose("pink")
+    assert np.allclose(pose[:3, :3] @ pose[:3, :3].T, np.eye(3), atol=1e-9)
+
+
+@pytest.mark.parametrize("name", TASKS)
+@pytest.mark.parametrize("seed", [0, 11])
+def test_scripted_demo_succeeds(name, seed):
+    env = _env(name)
+    signals = _run_demo(env, seed)
+    assert env.is_success(), env.failure_reason()
+    if name == "franka_towel":
+        grasped = [s["grasped"] for s in signals]
+        assert any(grasped) and not grasped[-1]
+        assert env.mirror_distance() < env.fold_threshold
+    else:
+        assert signals[-1]["pink_out"] and any(s["pink_hit"] for s in signals)
+
+
+@pytest.mark.parametrize("name", TASKS)
+def test_save_restore_exact(name):
+    env = _env(name)
+    env.reset(2, "source")
+    demo = env.make_demonstrator(2)
+    actions = [demo(env) for _ in range(70)]
+    for a in actions[:45]:
+        env.step(a)
+    state = env.get_state()
+    first = [env.step(a)["observation.environment_state"].copy() for a in actions[45:]]
+    env.set_state(state)
+    second = [env.step(a)["observation.environment_state"].copy() for a in actions[45:]]
+    for x, y in zip(first, second, strict=True):
+        assert np.array_equal(x, y)
