@@ -39,7 +39,7 @@ def test_source_dataset_segments(source):
     env = make_task("franka_rope", cameras=())
     lib = load_source(source, "franka_rope", env.task_spec)
     assert len(lib.episodes) == 2
-    for (arm, i), segs in lib.segments.items():
+    for segs in lib.segments.values():
         assert len(segs) == 2
         for seg in segs:
             assert 0 <= seg.start < seg.end <= seg.episode.length

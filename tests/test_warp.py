@@ -131,3 +131,13 @@ def test_rigid_from_poses_is_mimicgen_transform():
 def test_warp_poses_bad_input(poses, kwargs, message):
     with pytest.raises(ValueError, match=message):
         warp_poses(fit_rigid(np.eye(3) + 0.1, np.eye(3) + 0.1), poses, **kwargs)
+
+
+def test_registration_demo_writes_image_and_reports_errors(tmp_path):
+    from softmimicgen.registration_demo import run_registration_demo
+
+    result = run_registration_demo(tmp_path)
+    assert (tmp_path / "registration_demo.png").stat().st_size > 10_000
+    assert result["nodes"] == 225 and result["valid_fraction"] == 1.0
+    assert result["node_rms_mm"] < 3.0  # the spline passes within a few mm of every target node
+    assert 0.0 <= result["position_error_mm"]["mean"] <= result["position_error_mm"]["max"]
