@@ -1,0 +1,173 @@
+"""``franka_rope``: shape a rope lying on the table into a U (bring its two ends together).
+
+Scene: a 0.48 m rope (25 vertices, radius 8 mm) lying roughly along world y in front of the Panda. The arm grasps end
+vertex 0 (attach-on-close by default), lifts it a few centimetres, swings it around the rope's middle towards the
+robot and puts it down next to the other end (vertex 24), releases and retracts.
+
+Distributions:
+
+* ``"source"`` (D): straight rope, centre noise +-1 cm, yaw noise +-3 deg.
+* ``"target"`` (D'): the paper's protocol - one half of the rope as in the source scene, the other half bent into a
+  random arc (``variant="bend_free_half"``: the grasped half, default; ``"bend_fixed_half"``: the other half;
+  ``"bend_both"``; ``"straight"``: pose only), plus centre noise +-5 cm and yaw noise +-20 deg.
+  ``variant="paper"`` is the paper's comparison exactly: the fixed half placed as in D (source noise only), the
+  grasped half bent into a random arc of 30-90 deg.
+
+Success (checked at the final step): the two ends within ``end_distance`` (5 cm) of each other, every vertex on the
+table (z < 2.5 cm), the rope released and the tool at least 3 cm above the rope.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..controllers.waypoints import Segment, down_pose
+from ..franka_task import FrankaTaskEnv
+from ..objects.rope import Rope, RopeConfig
+from ..registry import register_task
+from ..spec import SubtaskSpec, TaskSpec
+
+VARIANTS = ("bend_free_half", "bend_fixed_half", "bend_both", "straight", "paper")
+ROPE_CENTER = np.array([0.55, 0.0])
+ROPE_YAW = np.pi / 2
+
+
+@register_task("franka_rope")
+class FrankaRopeTask(FrankaTaskEnv):
+    """Rope U-shaping with one Panda. Objects: ``"rope"`` (25 nodes, vertex order end 0 -> end 24)."""
+
+    name = "franka_rope"
+    integrator = "discrete"
+    max_episode_steps = 240
+    task_spec = TaskSpec(arms={"arm": (
+        SubtaskSpec(name="grasp_end", object_ref="rope", term_signal="grasped", term_offset_range=(2, 5),
+                    num_interpolation_steps=8, action_noise=0.005, soft=True),
+        SubtaskSpec(name="fold_and_release", object_ref="rope", term_signal=None, num_interpolation_steps=8,
+                    action_noise=0.005, soft=True),
+    )})
+
+    def __init__(self, variant: str = "bend_free_half", end_distance: float = 0.05,
+                 rope: RopeConfig | None = None, **kwargs) -> None:
+        if variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
+        self.variant = variant
+        self.end_distance = end_distance
+        self._rope_config = rope or RopeConfig()
+        super().__init__(**kwargs)
+        self.rope: Rope = self._objects["rope"]
+        n = self.rope.num_vertices
+        #: nodes flattened into observation.environment_state: every other vertex, both ends included
+        self.env_node_indices = np.arange(0, n, 2) if n % 2 else np.r_[np.arange(0, n, 2), n - 1]
+
+    def build_objects(self) -> list:
+        return [Rope("rope", self._rope_config)]
+
+    # --- scene distribution -----------------------------------------------------------------------------------------
+    def reset_objects(self, rng: np.random.Generator, distribution: str) -> None:
+        rope = self._objects["rope"]
+        n, m = rope.num_vertices, (rope.num_vertices - 1) // 2
+        if distribution == "source" or self.variant == "paper":
+            center = ROPE_CENTER + rng.uniform(-0.01, 0.01, size=2)
+            yaw = ROPE_YAW + rng.uniform(-np.deg2rad(3), np.deg2rad(3))
+            turns = (0.0, 0.0)
+            if distribution == "target":  # "paper": bend the grasped half only
+                turns = (rng.choice([-1, 1]) * rng.uniform(np.deg2rad(30), np.deg2rad(90)), 0.0)
+        else:
+            center = ROPE_CENTER + rng.uniform(-0.05, 0.05, size=2)
+            yaw = ROPE_YAW + rng.uniform(-np.deg2rad(20), np.deg2rad(20))
+            bend = {"bend_free_half": (True, False), "bend_fixed_half": (False, True), "bend_both": (True, True),
+                    "straight": (False, False)}[self.variant]
+            turns = tuple(rng.choice([-1, 1]) * rng.uniform(np.deg2rad(30), np.deg2rad(90)) if b else 0.0
+                          for b in bend)
+        # walk outwards from the middle vertex along each half, turning gradually by the half's total turn
+        d_out = [yaw + np.pi, yaw]  # heading from the middle towards vertex 0 / towards vertex n-1
+        half = [np.arange(m - 1, -1, -1), np.arange(m + 1, n)]
+        pts = np.zeros((n, 3))
+        pts[m, :2] = center
+        for side in range(2):
+            prev = pts[m, :2].copy()
+            k = len(half[side])
+            for j, idx in enumerate(half[side]):
+                heading = d_out[side] + turns[side] * (j + 0.5) / k * (1 if side else -1)
+                prev = prev + rope.spacing * np.array([np.cos(heading), np.sin(heading)])
+                pts[idx, :2] = prev
+        pts[:, 2] = rope.config.radius
+        rope.set_vertices(self.data, pts)
+
+    # --- task -------------------------------------------------------------------------------------------------------
+    def environment_nodes(self) -> np.ndarray:
+        return self.rope.nodes(self.data)[self.env_node_indices]
+
+    def _grasped(self) -> bool:
+        if self.attach is not None:
+            body = self.attached_body()
+            return body is not None and body.startswith("rope_")
+        return all(self.finger_flex_contacts(self.rope.flex_id)) and self.gripper() > 0.5
+
+    def subtask_signals(self) -> dict[str, bool]:
+        nodes = self.rope.nodes(self.data)
+        return {"grasped": self._grasped(),
+                "ends_close": bool(np.linalg.norm(nodes[0] - nodes[-1]) < self.end_distance)}
+
+    def is_success(self) -> bool:
+        return self.failure_reason() is None
+
+    def failure_reason(self) -> str | None:
+        nodes = self.rope.nodes(self.data)
+        if np.linalg.norm(nodes[0, :2] - nodes[-1, :2]) >= self.end_distance or abs(nodes[0, 2] - nodes[-1, 2]) > 0.02:
+            return "ends_apart"
+        if nodes[:, 2].max() > 0.025:
+            return "rope_off_table"
+        if self._grasped():
+            return "still_grasped"
+        if self.eef_pose()[2, 3] < nodes[:, 2].max() + 0.03:
+            return "gripper_not_away"
+        return None
+
+    def metadata(self) -> dict:
+        meta = super().metadata()
+        c = self.rope.config
+        meta.update({"variant": self.variant, "end_distance": self.end_distance,
+                     "rope": {"num_vertices": c.num_vertices, "length": c.length, "radius": c.radius,
+                              "mass": c.mass, "young": c.young},
+                     "env_node_indices": self.env_node_indices.tolist()})
+        return meta
+
+    # --- scripted demonstrator --------------------------------------------------------------------------------------
+    def make_demonstrator(self, seed: int = 0):
+        """Grasp end 0, lift 4 cm, swing it around the middle towards the robot, put it 3.5 cm beside end 24,
+        release, retract. Open loop from the current scene (works for D and mild D' shapes)."""
+        rng = np.random.default_rng(seed)
+        nodes = self.rope.nodes(self.data)
+        n = len(nodes)
+        grasp_idx = 0 if self.grasp_mode == "attach" else 1  # pinching needs an inner vertex
+        a, b, mid = nodes[grasp_idx], nodes[-1], nodes[(n - 1) // 2]
+        u = (a[:2] - mid[:2]) / np.linalg.norm(a[:2] - mid[:2])
+        v = np.array([-u[1], u[0]])
+        if v @ (-mid[:2]) < 0:  # swing on the robot's side of the rope
+            v = -v
+        final = b[:2] + 0.035 * v
+        if grasp_idx > 0:  # the free end trails radially outwards of the grasped vertex
+            out = final - mid[:2]
+            final = mid[:2] + out * (1 - grasp_idx * self.rope.spacing / np.linalg.norm(out))
+        phi_end = np.arctan2((final - mid[:2]) @ v, (final - mid[:2]) @ u)
+        r0, r1 = np.linalg.norm(a[:2] - mid[:2]), np.linalg.norm(final - mid[:2])
+        rope_yaw = np.arctan2(u[1], u[0])
+        yaw = rope_yaw + np.pi / 2 + rng.uniform(-0.05, 0.05)  # fingers across the rope
+        z_grasp = self.rope.config.radius + (0.004 if self.grasp_mode == "attach" else 0.0)
+        z_lift = 0.045
+        point = lambda xy, z: down_pose(np.array([xy[0], xy[1], z]), yaw)  # noqa: E731
+
+        segs = [Segment(point(a[:2], z_grasp + 0.08), 0.0, 26), Segment(point(a[:2], z_grasp), 0.0, 16),
+                Segment(point(a[:2], z_grasp), 1.0, 4 if self.grasp_mode == "attach" else 12),
+                Segment(point(a[:2], z_lift), 1.0, 12)]
+        n_arc = 14
+        for k in range(1, n_arc + 1):
+            s = k / n_arc
+            phi = s * phi_end
+            r = ((1 - s) * r0 + s * r1) * (1 - 0.12 * np.sin(np.pi * s))
+            xy = mid[:2] + r * (np.cos(phi) * u + np.sin(phi) * v)
+            segs.append(Segment(point(xy, z_lift), 1.0, 5))
+        segs += [Segment(point(final, z_grasp + 0.006), 1.0, 10), Segment(point(final, z_grasp + 0.006), 0.0, 6),
+                 Segment(point(final, 0.12), 0.0, 14), Segment(point(final, 0.12), 0.0, 10)]
+        return self.waypoint_script(segs)
