@@ -248,12 +248,14 @@ def generate(run: RunConfig) -> dict[str, Any]:
             if not pending:
                 break
             finished, _ = wait(list(pending), timeout=0.5, return_when=FIRST_COMPLETED)
-            succ_done += _drain(progress_q, bar)
+            new_attempts, new_succ = _drain(progress_q, bar)
+            succ_done += new_succ
             for fut in finished:
                 pending.pop(fut)
                 rec = fut.result()
                 done[rec["index"]] = rec
-            bar.set_postfix(success=succ_done, rate=f"{succ_done / max(bar.n, 1):.0%}")
+            if new_attempts:
+                bar.set_postfix(success=succ_done, rate=f"{succ_done / max(bar.n, 1):.0%}")
     except KeyboardInterrupt:
         interrupted = True
         raise
@@ -275,14 +277,16 @@ def _progress_queue(workers: int):
     return manager.Queue(), manager
 
 
-def _drain(q, bar) -> int:
-    succ = 0
+def _drain(q, bar) -> tuple[int, int]:
+    """Count the attempts reported since the last call: (attempts, successes)."""
+    n = succ = 0
     while True:
         try:
             _, ok = q.get_nowait()
         except (queue.Empty, EOFError, OSError):
-            return succ
+            return n, succ
         bar.update(1)
+        n += 1
         succ += bool(ok)
 
 

@@ -338,16 +338,18 @@ def run_seeds(
     ``results.json`` / ``results.md`` / ``success_vs_step.png`` to ``output_dir``; returns the results dict."""
     from tqdm import tqdm
 
+    # evaluate_checkpoint reads the device from the spec's train flags (cuda for the paper profile)
+    device = next((f.split("=", 1)[1] for f in train_spec.policy_flags if f.startswith("--policy.device=")), "cpu")
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
     records: list[EvalRecord] = []
-    episodes: list[dict[str, Any]] = []
+    episodes: list[dict[str, Any]] = []  # per checkpoint: successes and seeds of every rollout
     for seed in seeds:
         run_dir = output_dir / f"seed{seed}"
         if not skip_training:
             train(train_spec, seed, run_dir)
         for step, ckpt in tqdm(list_checkpoints(run_dir), desc=f"{name} seed {seed} eval"):
-            res = evaluate_checkpoint(ckpt, eval_spec)
+            res = evaluate_checkpoint(ckpt, eval_spec, device=device)
             records.append(EvalRecord(seed, step, res["success_rate"]))
             episodes.append({"seed": seed, "step": step, **res})
     summary = summarize(records)
@@ -364,3 +366,91 @@ def run_seeds(
     plot_success({name: records}, output_dir / "success_vs_step.png", title=name)
     print(f"{name}: max {100 * summary['max']:.1f}%  mean {100 * summary['mean']:.1f} ± {100 * summary['std']:.1f}%")
     return results
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# profiles
+# --------------------------------------------------------------------------------------------------------------------
+#: profile -> (policy -> preset name), whether to train on low-dim inputs only, and the device.
+#: ``paper``: GPU scale, images (robomimic image BC-RNN-GMM, Diffusion Policy paper); ``paper_lowdim``: GPU scale,
+#: state + object nodes; ``cpu``: small nets on state + object nodes (``observation.state`` +
+#: ``observation.environment_state``), evaluated without rendering.
+PROFILES: dict[str, dict[str, Any]] = {
+    "paper": {"bc_rnn_gmm": "bc_rnn_gmm_image", "diffusion": "diffusion_paper", "lowdim": False, "device": "cuda"},
+    "paper_lowdim": {"bc_rnn_gmm": "bc_rnn_gmm_lowdim", "diffusion": "diffusion_paper", "lowdim": True,
+                     "device": "cuda"},
+    "cpu": {"bc_rnn_gmm": "bc_rnn_gmm_tiny", "diffusion": "diffusion_tiny", "lowdim": True, "device": "cpu"},
+}
+
+
+def dataset_info(root: str | Path) -> dict[str, Any]:
+    """``meta/info.json`` of a LeRobotDataset."""
+    return json.loads(Path(root, "meta", "info.json").read_text())
+
+
+def lowdim_input_features(root: str | Path) -> dict[str, dict[str, Any]]:
+    """``--policy.input_features`` value restricting a policy to ``observation.state`` (+ environment state)."""
+    feats = dataset_info(root)["features"]
+    out = {"observation.state": {"type": "STATE", "shape": list(feats["observation.state"]["shape"])}}
+    if "observation.environment_state" in feats:
+        out["observation.environment_state"] = {
+            "type": "ENV", "shape": list(feats["observation.environment_state"]["shape"])}
+    return out
+
+
+def make_specs(
+    dataset_root: str | Path,
+    task: str,
+    policy: str,
+    profile: str = "cpu",
+    *,
+    steps: int | None = None,
+    eval_freq: int | None = None,
+    n_episodes: int | None = None,
+    eval_seed: int = 100_000,
+    batch_size: int | None = None,
+    device: str | None = None,
+) -> tuple[TrainSpec, EvalSpec]:
+    """Train/eval specs for ``policy`` (``bc_rnn_gmm`` | ``diffusion``) under a profile; None = the preset's value."""
+    from softmimicgen.policies.presets import load_preset, policy_flags
+
+    prof = PROFILES[profile]
+    preset_name = prof[policy]
+    preset = load_preset(preset_name)
+    device = device or prof["device"]
+    overrides: dict[str, Any] = {}
+    if prof["lowdim"]:
+        overrides["input_features"] = lowdim_input_features(dataset_root)
+    flags = policy_flags(preset_name, device=device, overrides=overrides)
+    train_spec = TrainSpec(
+        dataset_root=str(dataset_root),
+        policy_flags=flags,
+        steps=steps or preset.steps,
+        eval_freq=eval_freq or preset.eval_freq,
+        repo_id=f"local/{Path(dataset_root).name}",
+        batch_size=batch_size,
+    )
+    eval_spec = EvalSpec(
+        task=task,
+        n_episodes=n_episodes or preset.eval_episodes,
+        eval_seed=eval_seed,
+        cameras="" if prof["lowdim"] else "all",
+        policy_overrides=dict(preset.eval_policy),
+    )
+    return train_spec, eval_spec
+
+
+def subset_dataset(root: str | Path, keep: int, output: str | Path) -> Path:
+    """A copy of the dataset at ``root`` with only its first ``keep`` episodes (Table 2 subsets)."""
+    from lerobot.datasets.dataset_tools import delete_episodes
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    root, output = Path(root), Path(output)
+    total = dataset_info(root)["total_episodes"]
+    if keep > total:
+        raise ValueError(f"{root} has {total} episodes, cannot keep {keep}")
+    if output.exists():
+        shutil.rmtree(output)
+    ds = LeRobotDataset(f"local/{root.name}", root=root)
+    delete_episodes(ds, list(range(keep, total)), output_dir=output, repo_id=f"local/{output.name}")
+    return output

@@ -170,3 +170,26 @@ def test_zero_successes_is_an_error_not_a_dataset(source, tmp_path):
     with pytest.raises(GenerationError, match="0 of 2 attempts"):
         generate(RunConfig(str(source), str(out), cfg, num_demos=1, max_attempts=2, workers=0, show_progress=False))
     assert not out.exists()
+
+
+def test_registration_cost_selection_picks_the_matching_source(source):
+    """A bent rope now; candidates: a straight source segment and one whose start shape is the bent rope (moved
+    10 cm). With k=1 ``registration_cost`` must pick the same-shape one (the cost ignores in-plane pose)."""
+    import copy
+
+    from softmimicgen.generator import _ArmState, plan_subtask
+
+    env = make_task("franka_rope", cameras=())
+    lib = load_source(source, "franka_rope", env.task_spec)
+    env.reset(7, "target")
+    bent = env.object_nodes("rope")
+    same_shape = copy.deepcopy(lib.episodes[1])
+    same_shape.nodes["rope"] = np.repeat((bent + [0.1, 0.0, 0.0])[None], same_shape.length, axis=0)
+    straight = lib.candidates("arm", 0)[0]
+    lib.segments[("arm", 0)] = [straight, copy.copy(straight)]
+    lib.segments[("arm", 0)][1].episode = same_shape
+    cfg = GenerationConfig(selection_k=1, offsets=False)
+    state = _ArmState(env.task_spec.subtasks("arm"), [0, 0], last_target=env.eef_pose("arm"))
+    _, record = plan_subtask(env, lib, cfg, Registrar(cfg), "arm", state, np.random.default_rng(0))
+    assert record.num_candidates == 2
+    assert record.source_episode == 1, "the same-shape candidate has the lower registration cost"

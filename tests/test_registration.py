@@ -164,6 +164,16 @@ def test_collinear_nodes_work():
     assert np.all(np.isfinite(warp.jacobian(rope + [0, 0.01, 0.05])))
 
 
+def test_duplicate_nodes_work_with_bending_and_fail_clearly_without():
+    nodes = syn.towel_nodes(8)
+    nodes = np.vstack([nodes, nodes[:3]])  # e.g. two simulator nodes welded together
+    moved = syn.shear(0.2)(nodes)
+    warp = fit_tps(nodes, moved)
+    assert np.abs(warp(nodes) - moved).max() < 5e-3
+    with pytest.raises(ValueError, match="duplicates"):
+        fit_tps(nodes, moved, bend_coef=0.0)
+
+
 def test_missing_rotation_penalty_on_flat_nodes_is_a_clear_error():
     nodes = syn.towel_nodes(6)
     with pytest.raises(ValueError, match="coplanar or collinear"):

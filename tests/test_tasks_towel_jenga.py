@@ -129,14 +129,16 @@ def test_scripted_demo_succeeds(name, seed):
 
 @pytest.mark.parametrize("name", TASKS)
 def test_save_restore_exact(name):
+    """Restore after a reset to another scene (D' towel scale differs from D's) and replay the same actions."""
     env = _env(name)
-    env.reset(2, "source")
+    env.reset(2, "target")
     demo = env.make_demonstrator(2)
     actions = [demo(env) for _ in range(70)]
     for a in actions[:45]:
         env.step(a)
     state = env.get_state()
     first = [env.step(a)["observation.environment_state"].copy() for a in actions[45:]]
+    env.reset(5, "source")
     env.set_state(state)
     second = [env.step(a)["observation.environment_state"].copy() for a in actions[45:]]
     for x, y in zip(first, second, strict=True):

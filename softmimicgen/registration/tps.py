@@ -26,7 +26,8 @@ solves with three right-hand sides and a few ``N x 3`` products.
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+import warnings
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg
@@ -37,8 +38,9 @@ from softmimicgen.registration.base import Warp
 from softmimicgen.registration.kernels import sq_dists, tps_kernel, tps_kernel_grad_factor
 from softmimicgen.registration.normals import NormalAugmentation
 
-#: Singular values of the centred nodes below this fraction of the largest count as a flat direction.
-RANK_RTOL = 1e-8
+#: Singular values of the centred nodes below this fraction of the largest count as a flat direction
+#: (1e-6: a 30 cm towel flat to 0.3 um is treated as exactly planar).
+RANK_RTOL = 1e-6
 
 
 @dataclass(frozen=True)
@@ -59,7 +61,7 @@ class TPSSettings:
 
     bend_coef: float = 1e-5
     rot_coef: float | tuple[float, float, float] = (1e-4, 1e-4, 1e-1)
-    weights: np.ndarray | None = None
+    weights: np.ndarray | None = field(default=None, compare=False)
     prealign: bool = True
     normal_offset: float = 0.0
 
@@ -163,12 +165,17 @@ class _Prepared:
             c_mat = np.zeros((r, r))
         rm = np.diag(np.concatenate([[0.0], solver._rot]))
         small = np.block([[solver._r1, c_mat], [rm, solver._r1.T]])
-        if np.linalg.cond(small) > 1e13:
+        scale = np.abs(small).max(axis=1, keepdims=True)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", scipy.linalg.LinAlgWarning)
+            self.small_lu = scipy.linalg.lu_factor(small / scale, check_finite=False)
+        self.small_scale = scale
+        pivots = np.abs(np.diag(self.small_lu[0]))
+        if pivots.min() <= 1e-12 * pivots.max():
             raise ValueError(
                 "TPS affine part is undetermined: the nodes are coplanar or collinear and the rotation penalty is 0 "
                 "for an axis the nodes do not span; use rot_coef > 0"
             )
-        self.small_lu = scipy.linalg.lu_factor(small, check_finite=False)
         self.rhs_rot = rm @ _M0
 
 
@@ -203,9 +210,11 @@ class TPSSolver:
         self._fit_nodes = a
         n = len(a)
         centred = a - a.mean(axis=0)
-        u, sv, _ = np.linalg.svd(centred, full_matrices=False)
-        rank = int(np.count_nonzero(sv > RANK_RTOL * sv[0]))
-        self._q1 = np.hstack([np.full((n, 1), 1.0 / np.sqrt(n)), u[:, :rank]])
+        evals, evecs = np.linalg.eigh(centred.T @ centred)  # ascending; singular values^2 of the centred nodes
+        evals, evecs = evals[::-1], evecs[:, ::-1]
+        rank = int(np.count_nonzero(evals > RANK_RTOL**2 * evals[0]))
+        basis = centred @ (evecs[:, :rank] / np.sqrt(evals[:rank]))
+        self._q1 = np.hstack([np.full((n, 1), 1.0 / np.sqrt(n)), basis])
         self._x1 = np.hstack([np.ones((n, 1)), a])
         self._r1 = self._q1.T @ self._x1  # (r, 4), [1 a] = Q1 R1
         self._k = kernel_matrix(a)
@@ -280,7 +289,8 @@ class TPSSolver:
             pre_rot, pre_t, b_fit = None, None, b
         w_b = cholesky_solve(prep.chol, self._project(b_fit))
         h = self._q1.T @ b_fit - prep.t_mat @ w_b
-        sol = scipy.linalg.lu_solve(prep.small_lu, np.vstack([h, prep.rhs_rot]), check_finite=False)
+        rhs = np.vstack([h, prep.rhs_rot]) / prep.small_scale
+        sol = scipy.linalg.lu_solve(prep.small_lu, rhs, check_finite=False)
         m, beta = sol[:4], sol[4:]
         coeffs = w_b + prep.g @ beta
         kw = self._k @ coeffs
