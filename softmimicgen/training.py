@@ -242,6 +242,7 @@ def eval_cli_command(checkpoint: str | Path, spec: EvalSpec, output_dir: str | P
         f"--eval.batch_size={spec.batch_size}",
         f"--seed={spec.eval_seed}",
         f"--output_dir={output_dir}",
+        *[f"--policy.{k}={v}" for k, v in spec.policy_overrides.items()],
     ]
 
 
@@ -434,7 +435,7 @@ def make_specs(
         task=task,
         n_episodes=n_episodes or preset.eval_episodes,
         eval_seed=eval_seed,
-        cameras="" if prof["lowdim"] else "all",
+        cameras="none" if prof["lowdim"] else "all",
         policy_overrides=dict(preset.eval_policy),
     )
     return train_spec, eval_spec
