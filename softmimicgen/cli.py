@@ -275,6 +275,10 @@ def cmd_demo(args: argparse.Namespace) -> int:
     except ImportError:
         pass
     print(f"  generation statistics: {generated / 'stats.png'}")
+    from softmimicgen.registration_demo import run_registration_demo
+
+    run_registration_demo(out)
+    print(f"  registration (source vs deformed towel, warped gripper frames): {out / 'registration_demo.png'}")
     print(f"dataset: {generated} ({stats['num_success']} episodes) - load it with "
           f"LeRobotDataset('local/generated', root='{generated}')")
     return 0
