@@ -240,6 +240,7 @@ def eval_cli_command(checkpoint: str | Path, spec: EvalSpec, output_dir: str | P
         "--policy.device=cpu",
         f"--eval.n_episodes={spec.n_episodes}",
         f"--eval.batch_size={spec.batch_size}",
+        *([f"--env.task_kwargs={json.dumps(spec.task_kwargs)}"] if spec.task_kwargs else []),
         f"--seed={spec.eval_seed}",
         f"--output_dir={output_dir}",
         *[f"--policy.{k}={v}" for k, v in spec.policy_overrides.items()],
@@ -411,8 +412,10 @@ def make_specs(
     eval_seed: int = 100_000,
     batch_size: int | None = None,
     device: str | None = None,
+    task_kwargs: dict[str, Any] | None = None,
 ) -> tuple[TrainSpec, EvalSpec]:
-    """Train/eval specs for ``policy`` (``bc_rnn_gmm`` | ``diffusion``) under a profile; None = the preset's value."""
+    """Train/eval specs for ``policy`` (``bc_rnn_gmm`` | ``diffusion``) under a profile; None = the preset's value.
+    ``task_kwargs`` go to the task constructor at evaluation (e.g. ``{"cameras": []}`` to skip rendering)."""
     from softmimicgen.policies.presets import load_preset, policy_flags
 
     prof = PROFILES[profile]
@@ -437,6 +440,7 @@ def make_specs(
         eval_seed=eval_seed,
         cameras="none" if prof["lowdim"] else "all",
         policy_overrides=dict(preset.eval_policy),
+        task_kwargs=dict(task_kwargs or {}),
     )
     return train_spec, eval_spec
 
