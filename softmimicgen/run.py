@@ -200,6 +200,18 @@ def prepare_work(run: RunConfig) -> tuple[Path, dict[int, dict[str, Any]]]:
     return work, done
 
 
+def _shard_len(run: RunConfig, index: int) -> int:
+    first = index * run.shard_size
+    return max(0, min(first + run.shard_size, run.max_attempts) - first)
+
+
+def _discard_shard(work: Path, index: int, done: dict[int, dict[str, Any]]) -> None:
+    for kind in ("shards", "failures"):
+        shutil.rmtree(work / kind / shard_name(index), ignore_errors=True)
+    (work / "shards" / f"{shard_name(index)}.json").unlink(missing_ok=True)
+    done.pop(index, None)
+
+
 def _prefix(done: dict[int, dict[str, Any]], num_shards: int) -> tuple[int, int]:
     """(number of contiguous complete shards from 0, successes in them)."""
     k = succ = 0
@@ -221,6 +233,8 @@ def generate(run: RunConfig) -> dict[str, Any]:
     probe.close()
     work, done = prepare_work(run)
     num_shards = math.ceil(run.max_attempts / run.shard_size)
+    for index in [i for i, rec in done.items() if len(rec["attempts"]) != _shard_len(run, i)]:
+        _discard_shard(work, index, done)  # cut short by an earlier, smaller --max_attempts: redo it whole
     t0 = time.perf_counter()
     executor = make_executor(run.workers)
     progress_q, manager = _progress_queue(run.workers)

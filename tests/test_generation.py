@@ -193,3 +193,20 @@ def test_registration_cost_selection_picks_the_matching_source(source):
     _, record = plan_subtask(env, lib, cfg, Registrar(cfg), "arm", state, np.random.default_rng(0))
     assert record.num_candidates == 2
     assert record.source_episode == 1, "the same-shape candidate has the lower registration cost"
+
+
+def test_resume_with_a_larger_attempt_budget_runs_every_attempt_once(source, tmp_path):
+    import shutil
+
+    out = tmp_path / "grow"
+    cfg = GenerationConfig(cameras=False, seed=3)
+    first = RunConfig(str(source), str(out), cfg, num_demos=50, max_attempts=3, workers=0, shard_size=2,
+                      show_progress=False, keep_work=True)
+    generate(first)
+    shutil.rmtree(out)  # as if the first run had been interrupted before its merge
+    second = RunConfig(str(source), str(out), cfg, num_demos=50, max_attempts=5, workers=0, shard_size=2,
+                       show_progress=False)
+    stats = generate(second)
+    assert stats["num_attempts"] == 5
+    assert sorted(p["attempt"] for p in read_provenance(out)) == [p["attempt"] for p in read_provenance(out)]
+    assert len({p["seed"] for p in read_provenance(out)}) == stats["num_success"]

@@ -270,3 +270,28 @@ def test_train_diffusion_tiny_preset(toy_dataset, tmp_path):
     ev = EvalSpec(task="toy_reach", n_episodes=2, eval_seed=1000, policy_overrides=diffusion_eval_overrides("tiny"))
     res = evaluate_checkpoint(ckpt, ev)
     assert len(res["successes"]) == 2
+
+
+@pytest.mark.slow
+def test_subset_dataset_and_recipe_dry_run(toy_dataset, tmp_path, capsys):
+    from softmimicgen.training import dataset_info, make_specs, subset_dataset
+
+    sub = subset_dataset(toy_dataset, 5, tmp_path / "first5")
+    assert dataset_info(sub)["total_episodes"] == 5
+    with pytest.raises(ValueError):
+        subset_dataset(toy_dataset, 10_000, tmp_path / "too_many")
+    train_spec, eval_spec = make_specs(sub, "toy_reach", "diffusion", "cpu", steps=3)
+    assert train_spec.steps == 3 and eval_spec.cameras == "none"
+    assert eval_spec.policy_overrides == diffusion_eval_overrides("tiny")
+    assert any(f.startswith("--policy.input_features=") for f in train_spec.policy_flags)
+
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "recipes" / "table1.py"
+    spec = importlib.util.spec_from_file_location("table1", path)
+    table1 = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(table1)
+    table1.main(["--task", "toy_reach", "--source", str(sub), "--output", str(tmp_path / "t1"), "--dry-run"])
+    out = capsys.readouterr().out
+    assert out.count("lerobot-train") == 2 and "--policy.type=bc_rnn_gmm" in out and "--policy.type=diffusion" in out

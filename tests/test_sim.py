@@ -35,9 +35,16 @@ def _env(name: str) -> TaskEnv:
 
 
 def test_registry_lists_tasks_and_rejects_unknown():
+    import subprocess
+    import sys
+
     assert {"franka_rope", "franka_cube_stack"} <= set(TASKS)
     with pytest.raises(ValueError, match="franka_rope"):
         make_task("no_such_task")
+    code = ("import sys; from softmimicgen.sim.registry import make_task; make_task('franka_rope', cameras=()); "
+            "print(sorted(m for m in sys.modules if m.startswith('softmimicgen.sim.tasks.')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "['softmimicgen.sim.tasks.franka_rope']", out
 
 
 @pytest.mark.parametrize("name", MY_TASKS)
@@ -141,3 +148,15 @@ def test_cameras_and_point_cloud():
         assert env.render(width=80, height=60).shape == (60, 80, 3)
     finally:
         env.close()
+
+
+def test_render_tools_write_files(tmp_path):
+    import cv2
+
+    from softmimicgen.sim.render_tools import render_task_image, write_video
+
+    png = render_task_image("franka_cube_stack", tmp_path / "scene.png", seed=0, width=96, height=72)
+    assert cv2.imread(str(png)).shape == (72, 96, 3)
+    frames = [np.full((48, 64, 3), i * 20, dtype=np.uint8) for i in range(5)]
+    mp4 = write_video(frames, tmp_path / "clip.mp4", fps=20)
+    assert mp4.stat().st_size > 0
