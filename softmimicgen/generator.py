@@ -35,6 +35,7 @@ OBJECT_LOST = "object_lost"
 GRASP_MISSED = "grasp_missed"
 TASK_FAILURE = "task_failure"
 TIMEOUT = "step_limit"
+SIM_ERROR = "sim_error"
 
 
 @dataclass
@@ -372,6 +373,9 @@ def run_attempt(env, library: SourceLibrary, config: GenerationConfig, attempt: 
             failure = _Failure(TASK_FAILURE, _current(states), env.failure_reason())
     except _Failure as f:
         failure, success = f, False
+    except (ValueError, FloatingPointError, np.linalg.LinAlgError, mujoco_errors()) as e:
+        # one broken attempt (unstable physics, a degenerate registration) must not end a run of thousands
+        failure, success = _Failure(SIM_ERROR, _current(states), f"{type(e).__name__}: {e}"[:300]), False
     return AttemptResult(
         attempt=attempt,
         seed=seed,
@@ -386,6 +390,16 @@ def run_attempt(env, library: SourceLibrary, config: GenerationConfig, attempt: 
         total_s=time.perf_counter() - t_start,
         frames=frames,
     )
+
+
+def mujoco_errors() -> type[Exception]:
+    """MuJoCo's own exception type (FatalError), or a placeholder when MuJoCo is not installed."""
+    try:
+        import mujoco
+
+        return mujoco.FatalError
+    except (ImportError, AttributeError):
+        return RuntimeError
 
 
 def _current(states: dict[str, _ArmState]) -> str | None:
