@@ -11,13 +11,15 @@ Distributions:
   random arc (``variant="bend_free_half"``: the grasped half, default; ``"bend_fixed_half"``: the other half;
   ``"bend_both"``; ``"straight"``: pose only), plus centre noise +-5 cm and yaw noise +-20 deg.
   ``variant="paper"`` is the paper's comparison exactly: the fixed half placed as in D (source noise only), the
-  grasped half bent into a random arc of 30-90 deg.
+  grasped half bent into a random arc of ``bend_deg`` (30-90 deg).
 
 Success (checked at the final step): the two ends within ``end_distance`` (5 cm) of each other, every vertex on the
 table (z < 2.5 cm), the rope released and the tool at least 3 cm above the rope.
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 
@@ -47,10 +49,17 @@ class FrankaRopeTask(FrankaTaskEnv):
     )})
 
     def __init__(self, variant: str = "bend_free_half", end_distance: float = 0.05,
-                 rope: RopeConfig | None = None, **kwargs) -> None:
+                 rope: RopeConfig | None = None, target_translation: float = 0.05, target_yaw_deg: float = 20.0,
+                 bend_deg: tuple[float, float] = (30.0, 90.0), **kwargs) -> None:
+        """Args: ``variant`` (see module doc); ``end_distance`` success threshold, metres; ``rope`` parameters;
+        D' ranges: ``target_translation`` (+- metres on the centre), ``target_yaw_deg`` (+- degrees), ``bend_deg``
+        (total turn of a bent half, degrees, random sign); other kwargs go to :class:`FrankaTaskEnv`."""
         if variant not in VARIANTS:
             raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
         self.variant = variant
+        self.target_translation = target_translation
+        self.target_yaw = np.deg2rad(target_yaw_deg)
+        self.bend_range = tuple(np.deg2rad(bend_deg))
         self.end_distance = end_distance
         self._rope_config = rope or RopeConfig()
         super().__init__(**kwargs)
@@ -60,7 +69,10 @@ class FrankaRopeTask(FrankaTaskEnv):
         self.env_node_indices = np.arange(0, n, 2) if n % 2 else np.r_[np.arange(0, n, 2), n - 1]
 
     def build_objects(self) -> list:
-        return [Rope("rope", self._rope_config)]
+        config = self._rope_config
+        if self.grasp_mode == "pinch" and config.condim == 3:
+            config = dataclasses.replace(config, condim=4)  # torsional friction: 2/10 -> 12/20 demo success
+        return [Rope("rope", config)]
 
     # --- scene distribution -----------------------------------------------------------------------------------------
     def reset_objects(self, rng: np.random.Generator, distribution: str) -> None:
@@ -71,14 +83,13 @@ class FrankaRopeTask(FrankaTaskEnv):
             yaw = ROPE_YAW + rng.uniform(-np.deg2rad(3), np.deg2rad(3))
             turns = (0.0, 0.0)
             if distribution == "target":  # "paper": bend the grasped half only
-                turns = (rng.choice([-1, 1]) * rng.uniform(np.deg2rad(30), np.deg2rad(90)), 0.0)
+                turns = (rng.choice([-1, 1]) * rng.uniform(*self.bend_range), 0.0)
         else:
-            center = ROPE_CENTER + rng.uniform(-0.05, 0.05, size=2)
-            yaw = ROPE_YAW + rng.uniform(-np.deg2rad(20), np.deg2rad(20))
+            center = ROPE_CENTER + rng.uniform(-self.target_translation, self.target_translation, size=2)
+            yaw = ROPE_YAW + rng.uniform(-self.target_yaw, self.target_yaw)
             bend = {"bend_free_half": (True, False), "bend_fixed_half": (False, True), "bend_both": (True, True),
                     "straight": (False, False)}[self.variant]
-            turns = tuple(rng.choice([-1, 1]) * rng.uniform(np.deg2rad(30), np.deg2rad(90)) if b else 0.0
-                          for b in bend)
+            turns = tuple(rng.choice([-1, 1]) * rng.uniform(*self.bend_range) if b else 0.0 for b in bend)
         # walk outwards from the middle vertex along each half, turning gradually by the half's total turn
         d_out = [yaw + np.pi, yaw]  # heading from the middle towards vertex 0 / towards vertex n-1
         half = [np.arange(m - 1, -1, -1), np.arange(m + 1, n)]
@@ -128,6 +139,9 @@ class FrankaRopeTask(FrankaTaskEnv):
         meta = super().metadata()
         c = self.rope.config
         meta.update({"variant": self.variant, "end_distance": self.end_distance,
+                     "target_translation": self.target_translation,
+                     "target_yaw_deg": float(np.rad2deg(self.target_yaw)),
+                     "bend_deg": [float(v) for v in np.rad2deg(self.bend_range)],
                      "rope": {"num_vertices": c.num_vertices, "length": c.length, "radius": c.radius,
                               "mass": c.mass, "young": c.young},
                      "env_node_indices": self.env_node_indices.tolist()})
@@ -153,7 +167,8 @@ class FrankaRopeTask(FrankaTaskEnv):
         phi_end = np.arctan2((final - mid[:2]) @ v, (final - mid[:2]) @ u)
         r0, r1 = np.linalg.norm(a[:2] - mid[:2]), np.linalg.norm(final - mid[:2])
         rope_yaw = np.arctan2(u[1], u[0])
-        yaw = rope_yaw + np.pi / 2 + rng.uniform(-0.05, 0.05)  # fingers across the rope
+        # fingers travel along the tool y axis, at heading yaw - pi/2: across the rope for yaw = rope_yaw (mod pi)
+        yaw = (rope_yaw + np.pi / 2) % np.pi - np.pi / 2 + rng.uniform(-0.05, 0.05)
         z_grasp = self.rope.config.radius + (0.004 if self.grasp_mode == "attach" else 0.0)
         z_lift = 0.045
         point = lambda xy, z: down_pose(np.array([xy[0], xy[1], z]), yaw)  # noqa: E731

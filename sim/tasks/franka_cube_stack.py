@@ -1,0 +1,122 @@
+"""``franka_cube_stack``: pick cube A and place it on cube B (rigid objects).
+
+Cubes are rigid bodies whose registration nodes are 14 points fixed on the body (8 corners + 6 face centres). The
+default grasp is a physical friction grasp with the Franka fingers (``grasp_mode="pinch"``); ``"attach"`` welds the
+cube to the hand on close instead.
+
+Distributions: ``"source"`` (D): A around (0.50, -0.12), B around (0.55, 0.10), +-1.5 cm, yaw +-10 deg;
+``"target"`` (D'): both anywhere in x 0.40-0.65, y -0.22-0.22 m at least 12 cm apart, yaw +-45 deg.
+
+Success: A resting on top of B (centres within 60% of B's half size horizontally, A's bottom on B's top within 1 cm,
+A nearly still), A released, and the tool at least 4 cm from A.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..controllers.waypoints import Segment, down_pose
+from ..franka_task import FrankaTaskEnv
+from ..objects.rigid import Cube, CubeConfig
+from ..registry import register_task
+from ..spec import SubtaskSpec, TaskSpec
+
+
+def _grasp_yaw(cube_yaw: float) -> float:
+    """Gripper yaw (radians) aligned with a cube face, wrapped into [-45, 45] deg."""
+    return (cube_yaw + np.pi / 4) % (np.pi / 2) - np.pi / 4
+
+
+@register_task("franka_cube_stack")
+class FrankaCubeStackTask(FrankaTaskEnv):
+    """Cube stacking. Objects: ``"cube_a"`` (picked, 14 nodes), ``"cube_b"`` (base, 14 nodes)."""
+
+    name = "franka_cube_stack"
+    integrator = "implicitfast"
+    default_grasp_mode = "pinch"
+    max_episode_steps = 200
+    settle_steps = 50
+    task_spec = TaskSpec(arms={"arm": (
+        SubtaskSpec(name="grasp_cube_a", object_ref="cube_a", term_signal="grasped", term_offset_range=(2, 5),
+                    num_interpolation_steps=8, action_noise=0.005, soft=False),
+        SubtaskSpec(name="place_on_cube_b", object_ref="cube_b", term_signal=None, num_interpolation_steps=8,
+                    action_noise=0.005, soft=False),
+    )})
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(**kwargs)
+        self.cube_a: Cube = self._objects["cube_a"]
+        self.cube_b: Cube = self._objects["cube_b"]
+
+    def build_objects(self) -> list:
+        return [Cube("cube_a", CubeConfig(half_size=0.022, rgba=(0.9, 0.25, 0.2, 1.0))),
+                Cube("cube_b", CubeConfig(half_size=0.026, mass=0.15, rgba=(0.2, 0.45, 0.9, 1.0)))]
+
+    def reset_objects(self, rng: np.random.Generator, distribution: str) -> None:
+        a, b = self._objects["cube_a"], self._objects["cube_b"]
+        if distribution == "source":
+            pa = np.array([0.50, -0.12]) + rng.uniform(-0.015, 0.015, 2)
+            pb = np.array([0.55, 0.10]) + rng.uniform(-0.015, 0.015, 2)
+            ya, yb = rng.uniform(-np.deg2rad(10), np.deg2rad(10), 2)
+        else:
+            while True:
+                pa, pb = rng.uniform([0.40, -0.22], [0.65, 0.22], size=(2, 2))
+                if np.linalg.norm(pa - pb) > 0.12:
+                    break
+            ya, yb = rng.uniform(-np.pi / 4, np.pi / 4, 2)
+        a.set_pose(self.data, np.r_[pa, a.config.half_size], ya)
+        b.set_pose(self.data, np.r_[pb, b.config.half_size], yb)
+
+    # --- task -------------------------------------------------------------------------------------------------------
+    def _grasped(self) -> bool:
+        if self.attach is not None:
+            return self.attached_body() == "cube_a"
+        return all(self.finger_contacts(self.cube_a.geom_id)) and self.gripper() > 0.5
+
+    def _on_top(self) -> bool:
+        pa, pb = self.data.xpos[self.cube_a.body_id], self.data.xpos[self.cube_b.body_id]
+        ha, hb = self.cube_a.config.half_size, self.cube_b.config.half_size
+        return bool(np.linalg.norm(pa[:2] - pb[:2]) < 0.6 * hb and abs(pa[2] - pb[2] - ha - hb) < 0.01)
+
+    def subtask_signals(self) -> dict[str, bool]:
+        return {"grasped": self._grasped(), "on_top": self._on_top()}
+
+    def is_success(self) -> bool:
+        return self.failure_reason() is None
+
+    def failure_reason(self) -> str | None:
+        if not self._on_top():
+            return "not_on_cube_b"
+        if self._grasped() or self.gripper() > 0.5:
+            return "still_grasped"
+        if np.linalg.norm(self.data.cvel[self.cube_a.body_id]) > 0.05:
+            return "cube_moving"
+        if np.linalg.norm(self.eef_pose()[:3, 3] - self.data.xpos[self.cube_a.body_id]) < 0.04:
+            return "gripper_not_away"
+        return None
+
+    # --- scripted demonstrator --------------------------------------------------------------------------------------
+    def make_demonstrator(self, seed: int = 0):
+        """Top-down grasp of A aligned with its faces, lift 10 cm, carry over B, lower onto it, open, retract."""
+        rng = np.random.default_rng(seed)
+        pa, pb = self.data.xpos[self.cube_a.body_id].copy(), self.data.xpos[self.cube_b.body_id].copy()
+        ra, rb = self.data.xmat[self.cube_a.body_id].reshape(3, 3), self.data.xmat[self.cube_b.body_id].reshape(3, 3)
+        ya = _grasp_yaw(np.arctan2(ra[1, 0], ra[0, 0]))
+        yb = _grasp_yaw(np.arctan2(rb[1, 0], rb[0, 0]))
+        ha, hb = self.cube_a.config.half_size, self.cube_b.config.half_size
+        z_grasp = pa[2] + rng.uniform(-0.002, 0.002)
+        z_place = pb[2] + hb + ha + 0.006
+        z_high = 0.13
+        close_steps = 12 if self.grasp_mode == "pinch" else 4
+        segs = [
+            Segment(down_pose(np.r_[pa[:2], z_grasp + 0.10], ya), 0.0, 24),
+            Segment(down_pose(np.r_[pa[:2], z_grasp], ya), 0.0, 16),
+            Segment(down_pose(np.r_[pa[:2], z_grasp], ya), 1.0, close_steps),
+            Segment(down_pose(np.r_[pa[:2], z_high], ya), 1.0, 16),
+            Segment(down_pose(np.r_[pb[:2], z_high], yb), 1.0, 28),
+            Segment(down_pose(np.r_[pb[:2], z_place], yb), 1.0, 16),
+            Segment(down_pose(np.r_[pb[:2], z_place], yb), 0.0, 8),
+            Segment(down_pose(np.r_[pb[:2], z_place + 0.10], yb), 0.0, 14),
+            Segment(down_pose(np.r_[pb[:2], z_place + 0.10], yb), 0.0, 6),
+        ]
+        return self.waypoint_script(segs)

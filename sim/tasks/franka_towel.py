@@ -1,0 +1,174 @@
+"""``franka_towel``: fold a square towel in half along its diagonal with one Panda.
+
+Scene: a 0.30 m towel (10 x 10 vertices, edge-length equality only, 80 g) flat on the table in front of the robot.
+The arm grasps the corner vertex ``(0, 9)`` (flat index 9; attach-on-close by default), carries it on a high arc over
+the towel and lays it onto the opposite corner ``(9, 0)`` (flat index 90), releases and retracts. The towel creases
+along its grid diagonal ``ix == iy`` (MuJoCo's triangle diagonals run that way, so the crease is sharp).
+
+Distributions:
+
+* ``"source"`` (D): flat towel, centre (0.52, 0.0) +-1 cm, yaw +-3 deg.
+* ``"target"`` (D'): centre +-4 cm in x and y, yaw +-25 deg, towel scale 0.85-1.15 (side 0.255-0.345 m: the rest
+  edge lengths in ``mjModel.flexedge_length0`` are rescaled at reset and the scale is part of ``get_state``), and an
+  initial deformation: a straight ridge across a random grid axis at a random place (apex 0-2 cm high, an exact
+  isometric bend, so the footprint shrinks by up to ~1 cm) that settles for 0.3 s before the episode starts (an
+  edge-only towel keeps a low ridge standing).
+
+Success (checked at the final step): mean distance between mirrored vertex pairs ``(ix, iy)`` / ``(iy, ix)`` below
+``fold_threshold`` (default 0.02 m; a clean fold gives ~1 mm without self-collision, ~9 mm with it - the layer
+thickness; a fold that creased one diagonal off gives >= 4.5 cm), the towel lying low (every vertex below 3 cm) and at
+rest (every vertex slower than 5 cm/s), the towel released, and the tool at least 5 cm above the highest vertex.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from ..controllers.waypoints import Segment, down_pose
+from ..franka_task import FrankaTaskEnv
+from ..objects.cloth import Towel, TowelConfig, diagonal_mirror_pairs, fold_corners, grid_lines_subset
+from ..registry import register_task
+from ..spec import SubtaskSpec, TaskSpec
+
+TOWEL_CENTER = np.array([0.52, 0.0])
+
+
+@register_task("franka_towel")
+class FrankaTowelTask(FrankaTaskEnv):
+    """Diagonal towel fold. Objects: ``"towel"`` (100 nodes, flat grid index ``ix * 10 + iy``)."""
+
+    name = "franka_towel"
+    integrator = "implicitfast"
+    max_episode_steps = 200
+    settle_steps = 50
+    task_spec = TaskSpec(arms={"arm": (
+        SubtaskSpec(name="grasp_corner", object_ref="towel", term_signal="grasped", term_offset_range=(2, 4),
+                    num_interpolation_steps=10, action_noise=0.003, soft=True),
+        SubtaskSpec(name="fold_and_release", object_ref="towel", term_signal=None, num_interpolation_steps=6,
+                    action_noise=0.003, soft=True),
+    )})
+
+    def __init__(self, fold_threshold: float = 0.02, towel: TowelConfig | None = None,
+                 target_scale_range: tuple[float, float] = (0.85, 1.15), **kwargs) -> None:
+        self.fold_threshold = float(fold_threshold)
+        self.target_scale_range = (float(target_scale_range[0]), float(target_scale_range[1]))
+        self._towel_config = towel or TowelConfig()
+        super().__init__(**kwargs)
+        self.towel: Towel = self._objects["towel"]
+        n = self.towel.count
+        self.mirror_pairs = diagonal_mirror_pairs(n)
+        self.grasp_corner, self.target_corner = fold_corners(n)
+        #: nodes flattened into observation.environment_state: every other grid line, borders included (36 nodes)
+        self.env_node_indices = grid_lines_subset(n, stride=2)
+
+    def build_objects(self) -> list:
+        return [Towel("towel", self._towel_config)]
+
+    # --- scene distribution -----------------------------------------------------------------------------------------
+    def reset_objects(self, rng: np.random.Generator, distribution: str) -> None:
+        towel = self._objects["towel"]
+        if distribution == "source":
+            center = TOWEL_CENTER + rng.uniform(-0.01, 0.01, size=2)
+            yaw = rng.uniform(-np.deg2rad(3), np.deg2rad(3))
+            towel.set_scale(1.0)
+            towel.set_vertices(self.data, towel.flat(center, yaw))
+            return
+        center = TOWEL_CENTER + rng.uniform(-0.04, 0.04, size=2)
+        yaw = rng.uniform(-np.deg2rad(25), np.deg2rad(25))
+        scale = rng.uniform(*self.target_scale_range)
+        towel.set_scale(scale)
+        pts = towel.tented(center, yaw, height=rng.uniform(0.0, 0.02), position=rng.uniform(0.25, 0.75),
+                           width=rng.uniform(0.1, 0.2), axis=int(rng.integers(2)), scale=scale)
+        towel.set_vertices(self.data, pts)
+        mujoco.mj_step(self.model, self.data, nstep=150)  # let the ridge sag before the base class settles
+
+    # --- state: the towel scale lives in the model (rest edge lengths), so it travels with the state ---------------
+    def get_state(self) -> np.ndarray:
+        return np.concatenate([super().get_state(), [self.towel.scale]])
+
+    def set_state(self, state: np.ndarray) -> None:
+        state = np.asarray(state, dtype=float)
+        self.towel.set_scale(float(state[-1]))
+        super().set_state(state[:-1])
+
+    # --- task -------------------------------------------------------------------------------------------------------
+    def environment_nodes(self) -> np.ndarray:
+        return self.towel.nodes(self.data)[self.env_node_indices]
+
+    def mirror_distance(self) -> float:
+        """Mean distance between mirrored vertex pairs across the fold line, metres."""
+        nodes = self.towel.nodes(self.data)
+        return float(np.linalg.norm(nodes[self.mirror_pairs[:, 0]] - nodes[self.mirror_pairs[:, 1]], axis=1).mean())
+
+    def _grasped(self) -> bool:
+        if self.attach is not None:
+            body = self.attached_body()
+            return body is not None and body.startswith("towel_")
+        return all(self.finger_flex_contacts(self.towel.flex_id)) and self.gripper() > 0.5
+
+    def _vertex_speed(self) -> float:
+        dadr = self.towel._dadr
+        v = np.stack([self.data.qvel[dadr + k] for k in range(3)], axis=1)
+        return float(np.linalg.norm(v, axis=1).max())
+
+    def subtask_signals(self) -> dict[str, bool]:
+        nodes = self.towel.nodes(self.data)
+        a, b = nodes[self.grasp_corner], nodes[self.target_corner]
+        return {"grasped": self._grasped(),
+                "corner_on_target": bool(np.linalg.norm(a[:2] - b[:2]) < 0.03 and a[2] < 0.03),
+                "folded": self.mirror_distance() < self.fold_threshold}
+
+    def is_success(self) -> bool:
+        return self.failure_reason() is None
+
+    def failure_reason(self) -> str | None:
+        nodes = self.towel.nodes(self.data)
+        if self.mirror_distance() >= self.fold_threshold:
+            return "not_folded"
+        if nodes[:, 2].max() > 0.03:
+            return "towel_not_flat"
+        if self._grasped():
+            return "still_grasped"
+        if self.eef_pose()[2, 3] < nodes[:, 2].max() + 0.05:
+            return "gripper_not_away"
+        if self._vertex_speed() > 0.05:
+            return "towel_moving"
+        return None
+
+    def metadata(self) -> dict:
+        meta = super().metadata()
+        c = self.towel.config
+        meta.update({"fold_threshold_m": self.fold_threshold, "fold": "diagonal, corner 9 onto corner 90",
+                     "target_scale_range": list(self.target_scale_range),
+                     "towel": {"count": c.count, "size": c.size, "mass": c.mass, "radius": c.radius,
+                               "selfcollide": c.selfcollide, "bending": c.bending},
+                     "env_node_indices": self.env_node_indices.tolist()})
+        return meta
+
+    # --- scripted demonstrator --------------------------------------------------------------------------------------
+    def make_demonstrator(self, seed: int = 0):
+        """Grasp corner 9, carry it on a high arc (apex ~ half the corner-to-corner distance) to 4 cm beyond corner
+        90 along the diagonal, lower, release, retract 15 cm and hold. Open loop from the current scene."""
+        rng = np.random.default_rng(seed)
+        nodes = self.towel.nodes(self.data)
+        a, b = nodes[self.grasp_corner], nodes[self.target_corner]
+        diag = (b[:2] - a[:2]) / np.linalg.norm(b[:2] - a[:2])
+        yaw = float(np.arctan2(diag[1], diag[0])) + rng.uniform(-0.05, 0.05)  # fingers across the diagonal
+        lift = 0.004 if self.grasp_mode == "attach" else 0.0
+        z0 = a[2] + lift
+        dest = b[:2] + 0.04 * diag
+        dist = float(np.linalg.norm(dest - a[:2]))
+        point = lambda xy, z: down_pose(np.array([xy[0], xy[1], z]), yaw)  # noqa: E731
+
+        segs = [Segment(point(a[:2], z0 + 0.08), 0.0, 22), Segment(point(a[:2], z0), 0.0, 14),
+                Segment(point(a[:2], z0), 1.0, 4 if self.grasp_mode == "attach" else 12)]
+        n_arc = 50
+        for k in range(1, n_arc + 1):
+            u = 0.5 - 0.5 * np.cos(np.pi * k / n_arc)
+            xy = (1 - u) * a[:2] + u * dest
+            z = z0 + 0.5 * dist * np.sin(np.pi * u) + 0.015 * u
+            segs.append(Segment(point(xy, z), 1.0, 1))
+        segs += [Segment(point(dest, z0 + 0.006), 1.0, 8), Segment(point(dest, z0 + 0.006), 0.0, 6),
+                 Segment(point(dest, 0.16), 0.0, 14), Segment(point(dest, 0.16), 0.0, 12)]
+        return self.waypoint_script(segs)
