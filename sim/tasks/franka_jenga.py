@@ -166,6 +166,11 @@ class FrankaJengaTask(FrankaTaskEnv):
     def _pink_speed(self) -> float:
         return float(np.linalg.norm(self.data.qvel[self._pink_dadr[:2]]))
 
+    def is_grasping(self, arm: str = "arm") -> bool | None:
+        """The whip handle is fixed in the hand for the whole episode: the arm always holds it."""
+        self._check_arm(arm)
+        return True
+
     def subtask_signals(self) -> dict[str, bool]:
         return {"pink_hit": self._pink_offset() > 0.01, "pink_out": self.pink_outside(),
                 "tower_standing": self.tower.standing(self.data)}
