@@ -9,8 +9,9 @@ A concrete task subclasses it and provides:
   ``flex_id`` / ``geom_id`` (segmentation point clouds);
 * :meth:`reset_objects` (place objects from an rng for ``"source"`` / ``"target"``);
 * :meth:`subtask_signals`, :meth:`is_success`, :meth:`make_demonstrator`;
-* optionally ``integrator`` (``"discrete"`` for flex elasticity), ``default_grasp_mode``, :meth:`environment_nodes`,
-  :meth:`attach_candidates`, :meth:`customize_spec`.
+* optionally ``integrator`` (``"discrete"`` for flex elasticity), ``default_grasp_mode``, ``settle_steps``,
+  ``initial_gripper``, :attr:`home_qpos`, :meth:`environment_nodes`, :meth:`attach_candidates`,
+  :meth:`customize_spec`.
 
 Frames and units: world frame, metres, radians. The end-effector frame is the Panda ``tool`` site between the finger
 pads (z = approach direction), so ``grasp_offset`` is zero. The action is ``[pos 3, rot6d 6, gripper 1]`` absolute.

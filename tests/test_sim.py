@@ -5,6 +5,7 @@ Skipped as a whole when the Franka model cannot be found (set MENAGERIE_ROOT to 
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 
@@ -63,6 +64,7 @@ def test_builds_with_interface(name):
     assert np.allclose(env.grasp_offset("arm"), 0.0)
     meta = env.metadata()
     assert meta["grasp_mode"] in ("attach", "pinch")
+    json.dumps(meta)  # stored in dataset metadata
     for arm in env.arms:
         for sub in env.task_spec.subtasks(arm):
             assert sub.object_ref in env.objects
@@ -152,7 +154,6 @@ def test_cameras_and_point_cloud():
 
 def test_render_tools_write_files(tmp_path):
     import cv2
-
     from softmimicgen.sim.render_tools import render_task_image, write_video
 
     png = render_task_image("franka_cube_stack", tmp_path / "scene.png", seed=0, width=96, height=72)

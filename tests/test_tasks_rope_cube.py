@@ -94,6 +94,11 @@ def test_rope_variants_and_pinch_build():
     env.reset(2, "target")
     nodes = env.object_nodes("rope")
     assert np.linalg.norm(nodes[-1] - nodes[0]) > 0.47
+    paper = _env("franka_rope", variant="paper")
+    paper.reset(2, "target")
+    nodes = paper.object_nodes("rope")
+    assert np.linalg.norm(nodes[12, :2] - [0.55, 0.0]) < 0.02  # fixed half as in D
+    assert np.linalg.norm(nodes[-1] - nodes[0]) < 0.47  # grasped half bent
     with pytest.raises(ValueError):
         make_task("franka_rope", cameras=(), variant="spiral")
     pinch = _env("franka_rope", grasp_mode="pinch")
@@ -112,3 +117,17 @@ def test_cube_nodes_are_body_points():
         assert np.allclose(local, env._objects[name].local_nodes, atol=1e-9)
     assert env.metadata()["grasp_mode"] == "pinch"
     assert [s.object_ref for s in env.task_spec.subtasks("arm")] == ["cube_a", "cube_b"]
+
+
+def test_rope_with_pinch_grasp():
+    env = _env("franka_rope", grasp_mode="pinch")
+    ok, signals = _run_demo(env, 1)
+    assert ok, env.failure_reason()
+    assert sum(s["grasped"] for s in signals) > 50  # held through the carry
+
+
+def test_cube_stack_with_attach_grasp():
+    env = _env("franka_cube_stack", grasp_mode="attach")
+    ok, signals = _run_demo(env, 3)
+    assert ok, env.failure_reason()
+    assert any(s["grasped"] for s in signals) and env.attached_body() is None

@@ -22,7 +22,8 @@ def min_jerk(t: np.ndarray) -> np.ndarray:
 
 
 def down_pose(pos: np.ndarray, yaw: float = 0.0) -> np.ndarray:
-    """Tool pose (4x4, world) at ``pos`` (metres) pointing straight down, fingers along world y rotated by ``yaw``."""
+    """Tool pose (4x4, world) at ``pos`` (metres) pointing straight down, rotated by ``yaw`` (radians) about world z.
+    The fingers travel along the tool y axis, heading ``yaw - pi/2`` (world y for ``yaw = 0``)."""
     c, s = np.cos(yaw), np.sin(yaw)
     rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     pose = np.eye(4)

@@ -1,0 +1,246 @@
+"""BC-RNN-GMM policy (robomimic design, written for lerobot).
+
+Per step: observation encoder (low-dim concatenation + one ResNet/spatial-softmax encoder per camera) -> 2-layer LSTM
+-> optional MLP -> Gaussian mixture over (normalized) actions with tanh-squashed means and softplus std + floor.
+Training minimises the negative log-likelihood of the action sequence (``seq_length`` steps, padding masked).
+Inference keeps the LSTM state across calls within an episode and resets it every ``rnn_horizon`` steps.
+All tensors here are normalized by the lerobot pre/post-processors (actions in [-1, 1]).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+import torch.nn.functional as F  # noqa: N812
+import torchvision
+from lerobot.policies.pretrained import PreTrainedPolicy
+from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
+from torch import Tensor, nn
+from torch.distributions import Categorical, Independent, MixtureSameFamily, Normal
+
+from .configuration_bc_rnn_gmm import BCRNNGMMConfig
+
+
+class SpatialSoftmax(nn.Module):
+    """Feature map (B, C, H, W) -> expected image coordinates of ``num_kp`` keypoints (B, num_kp * 2) in [-1, 1]."""
+
+    def __init__(self, in_channels: int, height: int, width: int, num_kp: int = 32):
+        super().__init__()
+        self.keypoints = nn.Conv2d(in_channels, num_kp, kernel_size=1)
+        ys, xs = torch.meshgrid(torch.linspace(-1, 1, height), torch.linspace(-1, 1, width), indexing="ij")
+        self.register_buffer("grid", torch.stack([xs.reshape(-1), ys.reshape(-1)], dim=1))  # (H*W, 2)
+
+    def forward(self, features: Tensor) -> Tensor:
+        maps = self.keypoints(features).flatten(2)  # (B, K, H*W)
+        attention = torch.softmax(maps, dim=-1)
+        return (attention @ self.grid).flatten(1)  # (B, K*2)
+
+
+def crop_images(images: Tensor, shape: tuple[int, int], random: bool) -> Tensor:
+    """Crop (N, C, H, W) images to ``shape``: one random window per image if ``random`` else the centre."""
+    h, w = images.shape[-2:]
+    ch, cw = shape
+    if (ch, cw) == (h, w):
+        return images
+    if not random:
+        top, left = (h - ch) // 2, (w - cw) // 2
+        return images[..., top : top + ch, left : left + cw]
+    n = images.shape[0]
+    tops = torch.randint(0, h - ch + 1, (n,), device=images.device)
+    lefts = torch.randint(0, w - cw + 1, (n,), device=images.device)
+    rows = (tops[:, None] + torch.arange(ch, device=images.device)[None])[:, None, :, None]
+    cols = (lefts[:, None] + torch.arange(cw, device=images.device)[None])[:, None, None, :]
+    batch = torch.arange(n, device=images.device)[:, None, None, None]
+    chans = torch.arange(images.shape[1], device=images.device)[None, :, None, None]
+    return images[batch, chans, rows, cols]
+
+
+def _replace_batchnorm(module: nn.Module) -> nn.Module:
+    for name, child in module.named_children():
+        if isinstance(child, nn.BatchNorm2d):
+            setattr(module, name, nn.GroupNorm(max(1, child.num_features // 16), child.num_features))
+        else:
+            _replace_batchnorm(child)
+    return module
+
+
+class ImageEncoder(nn.Module):
+    """ResNet trunk (no pooling / fc) -> SpatialSoftmax -> Linear: (N, 3, H, W) in [0, 1] -> (N, feature_dim)."""
+
+    def __init__(self, config: BCRNNGMMConfig, image_shape: tuple[int, int, int]):
+        super().__init__()
+        self.config = config
+        backbone = getattr(torchvision.models, config.vision_backbone)(weights=config.pretrained_backbone_weights)
+        if config.use_group_norm:
+            backbone = _replace_batchnorm(backbone)
+        self.trunk = nn.Sequential(*list(backbone.children())[:-2])
+        c, h, w = image_shape
+        if config.crop_shape is not None:
+            h, w = config.crop_shape
+        self.trunk.eval()  # shape probe with batch 1: BatchNorm must not use batch statistics
+        with torch.no_grad():
+            out = self.trunk(torch.zeros(1, c, h, w))
+        self.trunk.train()
+        self.pool = SpatialSoftmax(out.shape[1], out.shape[2], out.shape[3], config.spatial_softmax_num_keypoints)
+        self.out = nn.Linear(config.spatial_softmax_num_keypoints * 2, config.image_feature_dim)
+
+    def forward(self, images: Tensor) -> Tensor:
+        if self.config.crop_shape is not None:
+            images = crop_images(images, self.config.crop_shape, random=self.training and self.config.crop_is_random)
+        return self.out(self.pool(self.trunk(images)))
+
+
+class ObservationEncoder(nn.Module):
+    """Encodes one time step: ``[state, env_state, image features...]`` concatenated (N, out_dim)."""
+
+    def __init__(self, config: BCRNNGMMConfig):
+        super().__init__()
+        self.low_dim_keys = [k for k in (OBS_STATE, OBS_ENV_STATE) if k in config.input_features]
+        self.image_keys = sorted(config.image_features)
+        self.image_encoders = nn.ModuleDict(
+            {k.replace(".", "_"): ImageEncoder(config, tuple(config.image_features[k].shape)) for k in self.image_keys}
+        )
+        self.out_dim = sum(config.input_features[k].shape[0] for k in self.low_dim_keys)
+        self.out_dim += config.image_feature_dim * len(self.image_keys)
+
+    def forward(self, obs: dict[str, Tensor]) -> Tensor:
+        parts = [obs[k] for k in self.low_dim_keys]
+        for k in self.image_keys:
+            parts.append(self.image_encoders[k.replace(".", "_")](obs[k]))
+        return torch.cat(parts, dim=-1)
+
+
+class GMMHead(nn.Module):
+    """Hidden (..., D) -> mixture of ``num_modes`` diagonal Gaussians over actions (..., A)."""
+
+    def __init__(self, in_dim: int, action_dim: int, num_modes: int, min_std: float):
+        super().__init__()
+        self.action_dim, self.num_modes, self.min_std = action_dim, num_modes, min_std
+        self.means = nn.Linear(in_dim, num_modes * action_dim)
+        self.scales = nn.Linear(in_dim, num_modes * action_dim)
+        self.logits = nn.Linear(in_dim, num_modes)
+
+    def params(self, hidden: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """(means in (-1, 1), std >= min_std, mixture logits), means/std shaped (..., modes, A)."""
+        shape = (*hidden.shape[:-1], self.num_modes, self.action_dim)
+        means = torch.tanh(self.means(hidden)).reshape(shape)
+        std = F.softplus(self.scales(hidden)).reshape(shape) + self.min_std
+        return means, std, self.logits(hidden)
+
+
+def gmm_distribution(means: Tensor, std: Tensor, logits: Tensor) -> MixtureSameFamily:
+    """Mixture over the last-but-one axis of diagonal Gaussians (means/std (..., K, A), logits (..., K))."""
+    return MixtureSameFamily(Categorical(logits=logits), Independent(Normal(means, std), 1))
+
+
+def gmm_log_prob(means: Tensor, std: Tensor, logits: Tensor, actions: Tensor) -> Tensor:
+    """log p(actions) (...,) under the GMM, in nats."""
+    return gmm_distribution(means, std, logits).log_prob(actions)
+
+
+class BCRNNGMMModel(nn.Module):
+    """Encoder + LSTM + MLP + GMM head; operates on normalized tensors."""
+
+    def __init__(self, config: BCRNNGMMConfig):
+        super().__init__()
+        self.config = config
+        self.encoder = ObservationEncoder(config)
+        self.rnn = nn.LSTM(
+            input_size=self.encoder.out_dim,
+            hidden_size=config.rnn_hidden_dim,
+            num_layers=config.rnn_num_layers,
+            dropout=config.rnn_dropout if config.rnn_num_layers > 1 else 0.0,
+            batch_first=True,
+        )
+        layers: list[nn.Module] = []
+        dim = config.rnn_hidden_dim
+        for width in config.mlp_dims:
+            layers += [nn.Linear(dim, width), nn.ReLU()]
+            dim = width
+        self.mlp = nn.Sequential(*layers)
+        self.head = GMMHead(dim, config.action_feature.shape[0], config.gmm_num_modes, config.gmm_min_std)
+
+    def encode_sequence(self, batch: dict[str, Tensor]) -> Tensor:
+        """Observations (B, T, ...) -> per-step features (B, T, F)."""
+        keys = self.encoder.low_dim_keys + self.encoder.image_keys
+        b, t = batch[keys[0]].shape[:2]
+        flat = {k: batch[k].flatten(0, 1) for k in keys}
+        return self.encoder(flat).reshape(b, t, -1)
+
+    def forward(
+        self, features: Tensor, state: tuple[Tensor, Tensor] | None = None
+    ) -> tuple[tuple[Tensor, Tensor, Tensor], tuple[Tensor, Tensor]]:
+        """Features (B, T, F) -> GMM params for every step and the final LSTM state."""
+        out, state = self.rnn(features, state)
+        return self.head.params(self.mlp(out)), state
+
+
+class BCRNNGMMPolicy(PreTrainedPolicy):
+    """lerobot policy wrapper: ``forward`` returns the NLL loss, ``select_action`` one action per call."""
+
+    config_class = BCRNNGMMConfig
+    name = "bc_rnn_gmm"
+
+    def __init__(self, config: BCRNNGMMConfig, **kwargs: Any):
+        super().__init__(config)
+        config.validate_features()
+        self.config = config
+        self.model = BCRNNGMMModel(config)
+        self.reset()
+
+    def get_optim_params(self) -> Any:
+        return self.parameters()
+
+    def reset(self) -> None:
+        """Call at every environment reset: clears the LSTM state and the step counter."""
+        self._rnn_state: tuple[Tensor, Tensor] | None = None
+        self._step = 0
+
+    def _obs_keys(self) -> list[str]:
+        return self.model.encoder.low_dim_keys + self.model.encoder.image_keys
+
+    def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
+        """Negative log-likelihood of ``action`` (B, T, A) given observations (B, T, ...), mean over valid steps."""
+        features = self.model.encode_sequence(batch)
+        (means, std, logits), _ = self.model(features)
+        log_prob = gmm_log_prob(means, std, logits, batch[ACTION])  # (B, T)
+        pad = batch.get(f"{ACTION}_is_pad")
+        valid = torch.ones_like(log_prob) if pad is None else (~pad.bool()).float()
+        loss = -(log_prob * valid).sum() / valid.sum().clamp_min(1.0)
+        return loss, {"log_likelihood": float(-loss.detach()), "std_mean": float(std.detach().mean())}
+
+    @torch.no_grad()
+    def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs: Any) -> Tensor:
+        return self.select_action(batch)[:, None]
+
+    @torch.no_grad()
+    def select_action(self, batch: dict[str, Tensor], **kwargs: Any) -> Tensor:
+        """One normalized action (B, A) for the current observation (B, ...); keeps the LSTM state."""
+        self.eval()
+        if self._step % self.config.rnn_horizon == 0:
+            self._rnn_state = None  # robomimic: fresh LSTM state every rnn_horizon steps
+        obs = {k: batch[k][:, None] for k in self._obs_keys()}
+        features = self.model.encode_sequence(obs)
+        (means, std, logits), self._rnn_state = self.model(features, self._rnn_state)
+        self._step += 1
+        means, std, logits = means[:, -1], std[:, -1], logits[:, -1]
+        if self.config.gmm_eval_mode == "mode":
+            best = logits.argmax(dim=-1)
+            return means[torch.arange(means.shape[0]), best]
+        if self.config.gmm_low_noise_eval:
+            std = torch.full_like(std, self.config.gmm_eval_std)
+        return gmm_distribution(means, std, logits).sample()
+
+    def _save_pretrained(self, save_directory, state_dict: dict[str, Tensor] | None = None) -> None:
+        # safetensors rejects tensors sharing storage (the LSTM's flat weights): save independent copies.
+        if state_dict is None:
+            state_dict = {k: v.detach().clone().contiguous() for k, v in self.state_dict().items()}
+        super()._save_pretrained(save_directory, state_dict=state_dict)
+
+
+def num_parameters(module: nn.Module) -> int:
+    """Trainable parameter count."""
+    return sum(p.numel() for p in module.parameters() if p.requires_grad)
+
+

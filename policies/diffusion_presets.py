@@ -1,0 +1,36 @@
+"""Diffusion Policy presets for lerobot's built-in ``diffusion`` policy (``configs/policy/diffusion_*.yaml``).
+
+``paper``: Chi et al. 2023 (horizon 16, 2 observation steps, 8 action steps, group norm, 76x76 random crop, no
+ImageNet download, DDPM 100 steps; DDIM 10 steps at evaluation). ``tiny``: a CPU model (U-Net 32/64, horizon 8,
+DDIM 5 steps) for tests and low-dim smoke runs.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from .presets import eval_overrides, load_preset, policy_flags
+
+DIFFUSION_PRESETS = {"paper": "diffusion_paper", "tiny": "diffusion_tiny"}
+
+
+def diffusion_flags(
+    preset: str = "paper", *, device: str = "cpu", overrides: dict[str, Any] | None = None
+) -> list[str]:
+    """lerobot-train flags (``--policy.type=diffusion --policy.horizon=16 ...``) for ``paper`` or ``tiny``."""
+    return policy_flags(DIFFUSION_PRESETS.get(preset, preset), device=device, overrides=overrides)
+
+
+def diffusion_eval_overrides(preset: str = "paper") -> dict[str, Any]:
+    """Evaluation-time overrides (DDIM with few inference steps, for CPU rollouts)."""
+    return eval_overrides(DIFFUSION_PRESETS.get(preset, preset))
+
+
+def diffusion_eval_flags(preset: str = "paper") -> list[str]:
+    """The same overrides as lerobot-eval flags (``--policy.noise_scheduler_type=DDIM ...``)."""
+    from .presets import to_flags
+
+    return to_flags(diffusion_eval_overrides(preset))
+
+
+__all__ = ["DIFFUSION_PRESETS", "diffusion_eval_flags", "diffusion_eval_overrides", "diffusion_flags", "load_preset"]
