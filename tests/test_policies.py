@@ -295,3 +295,19 @@ def test_subset_dataset_and_recipe_dry_run(toy_dataset, tmp_path, capsys):
     table1.main(["--task", "toy_reach", "--source", str(sub), "--output", str(tmp_path / "t1"), "--dry-run"])
     out = capsys.readouterr().out
     assert out.count("lerobot-train") == 2 and "--policy.type=bc_rnn_gmm" in out and "--policy.type=diffusion" in out
+
+
+@pytest.mark.slow
+def test_image_bc_rnn_gmm_train_and_eval(tmp_path):
+    """Images end to end: an 84x84 camera dataset -> lerobot-train (ResNet18 + spatial softmax, crop 76) -> rollout
+    with ``pixels`` from the gym env."""
+    kwargs = {"cameras": ["top"], "image_size": 84}
+    data = record_scripted_dataset("toy_reach", tmp_path / "img", 3, repo_id="local/img", task_kwargs=kwargs)
+    flags = policy_flags("bc_rnn_gmm_tiny", overrides={"crop_shape": [76, 76]})
+    run = train(TrainSpec(str(data), flags, steps=2, eval_freq=2, repo_id="local/img", batch_size=2), 0,
+                tmp_path / "run")
+    (_, ckpt), = list_checkpoints(run)
+    cfg = json.loads((ckpt / "config.json").read_text())
+    assert "observation.images.top" in cfg["input_features"]
+    res = evaluate_checkpoint(ckpt, EvalSpec(task="toy_reach", n_episodes=1, task_kwargs=kwargs))
+    assert len(res["successes"]) == 1

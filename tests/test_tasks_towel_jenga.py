@@ -143,3 +143,24 @@ def test_save_restore_exact(name):
     second = [env.step(a)["observation.environment_state"].copy() for a in actions[45:]]
     for x, y in zip(first, second, strict=True):
         assert np.array_equal(x, y)
+
+
+@pytest.mark.slow
+def test_towel_generation_folds_both_ends_of_scale_range(tmp_path):
+    """One source demo (D, scale 1) warped onto the smallest and largest D' towels of the first 20 attempts
+    (attempt 9: scale 0.852, attempt 19: 1.142). The TPS warp scales the carry in the table plane but not its
+    height, so an arc tuned to one towel size creases the others one grid diagonal off (mirror distance >= 4 cm)."""
+    from softmimicgen.generator import GenerationConfig, Registrar, run_attempt
+    from softmimicgen.recording import record_source
+    from softmimicgen.source import load_source
+
+    env = _env("franka_towel")
+    record_source("franka_towel", tmp_path / "src", num_demos=1, seed=0, cameras=False, show_progress=False)
+    lib = load_source(tmp_path / "src", "franka_towel", env.task_spec)
+    cfg = GenerationConfig(task="franka_towel", cameras=False)
+    registrar = Registrar(cfg)
+    for attempt, (lo, hi) in ((9, (0.85, 0.86)), (19, (1.13, 1.15))):
+        result = run_attempt(env, lib, cfg, attempt, registrar, record=False)
+        assert lo <= env.towel.scale <= hi
+        assert result.success, (attempt, env.towel.scale, result.failure_reason, result.failure_detail,
+                                env.mirror_distance())

@@ -1,7 +1,7 @@
 """``franka_towel``: fold a square towel in half along its diagonal with one Panda.
 
 Scene: a 0.30 m towel (10 x 10 vertices, edge-length equality only, 80 g) flat on the table in front of the robot.
-The arm grasps the corner vertex ``(0, 9)`` (flat index 9; attach-on-close by default), carries it on a high arc over
+The arm grasps the corner vertex ``(0, 9)`` (flat index 9; attach-on-close by default), carries it on an arc over
 the towel and lays it onto the opposite corner ``(9, 0)`` (flat index 90), releases and retracts. The towel creases
 along its grid diagonal ``ix == iy`` (MuJoCo's triangle diagonals run that way, so the crease is sharp).
 
@@ -147,9 +147,31 @@ class FrankaTowelTask(FrankaTaskEnv):
         return meta
 
     # --- scripted demonstrator --------------------------------------------------------------------------------------
+    #: apex of the carry arc above the grasp height, as a fraction of the grasp-corner-to-drop-point distance
+    #: (0.4 of ~0.49 m = ~0.19 m for the 0.30 m towel: just under the flap's reach, half the diagonal, 0.21 m)
+    arc_height_ratio = 0.4
+    #: drop point beyond corner 90 along the diagonal, metres (the corner springs back ~2 cm on release)
+    overshoot = 0.065
+
     def make_demonstrator(self, seed: int = 0):
-        """Grasp corner 9, carry it on a high arc (apex ~ half the corner-to-corner distance) to 4 cm beyond corner
-        90 along the diagonal, lower, release, retract 15 cm and hold. Open loop from the current scene."""
+        """Grasp corner 9, carry it on an arc (apex ``arc_height_ratio`` x the carry distance) to ``overshoot``
+        beyond corner 90 along the diagonal, lower, release, retract 15 cm and hold. Open loop from the current scene.
+
+        Why these two numbers (they matter for generation, not for D): the towel only creases along the grid
+        diagonals ``iy - ix = k``, and where the crease forms is set by where the corner ends after release (the
+        crease is the perpendicular bisector of the corner's start and end), so the corner has to land within about
+        +-2 cm x scale of corner 90 or the fold snaps one diagonal off (mirror distance >= 4 cm, ``not_folded``).
+        A generated demo is this trajectory warped by a TPS fitted to a *flat* towel: it scales the carry in the
+        table plane with the D' towel scale (0.85-1.15) but leaves heights unscaled (the registration pins the z
+        axis; flat nodes say nothing about it). So the arc has to suit every towel scale at once:
+
+        * too high (the former apex of 0.5 x distance, ~0.23 m, above the 0.18 m reach of a 0.85 towel's flap):
+          the small towel's crease corners 0 and 99 are lifted and dragged ~4 cm towards the drop point and the top
+          layer lands one diagonal past the far edge (k = -1; every D' towel below scale ~0.96 failed this way);
+        * too low (or too little overshoot): the large towel's flap is slack, lands short and creases at k = +1.
+
+        0.4 / 6.5 cm is the middle of the window that folds both ends of the scale range (measured: 0.45 or an
+        overshoot of 8 cm fails small towels, 0.4 with 5 cm fails large ones)."""
         rng = np.random.default_rng(seed)
         nodes = self.towel.nodes(self.data)
         a, b = nodes[self.grasp_corner], nodes[self.target_corner]
@@ -157,7 +179,7 @@ class FrankaTowelTask(FrankaTaskEnv):
         yaw = float(np.arctan2(diag[1], diag[0])) + rng.uniform(-0.05, 0.05)  # fingers across the diagonal
         lift = 0.004 if self.grasp_mode == "attach" else 0.0
         z0 = a[2] + lift
-        dest = b[:2] + 0.04 * diag
+        dest = b[:2] + self.overshoot * diag
         dist = float(np.linalg.norm(dest - a[:2]))
         point = lambda xy, z: down_pose(np.array([xy[0], xy[1], z]), yaw)  # noqa: E731
 
@@ -167,7 +189,7 @@ class FrankaTowelTask(FrankaTaskEnv):
         for k in range(1, n_arc + 1):
             u = 0.5 - 0.5 * np.cos(np.pi * k / n_arc)
             xy = (1 - u) * a[:2] + u * dest
-            z = z0 + 0.5 * dist * np.sin(np.pi * u) + 0.015 * u
+            z = z0 + self.arc_height_ratio * dist * np.sin(np.pi * u) + 0.015 * u
             segs.append(Segment(point(xy, z), 1.0, 1))
         segs += [Segment(point(dest, z0 + 0.006), 1.0, 8), Segment(point(dest, z0 + 0.006), 0.0, 6),
                  Segment(point(dest, 0.16), 0.0, 14), Segment(point(dest, 0.16), 0.0, 12)]
