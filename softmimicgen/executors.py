@@ -45,8 +45,27 @@ class InlineExecutor:
         pass
 
 
-def _init_worker(env: dict[str, str]) -> None:
+def watch_parent(parent_pid: int, period_s: float = 1.0) -> None:
+    """Exit this process as soon as ``parent_pid`` is gone (a killed coordinator must not leave workers writing).
+
+    Runs a daemon thread that polls the parent pid; ``os._exit`` skips cleanup on purpose: whatever the worker was
+    writing stays a ``.partial`` shard that the next run discards.
+    """
+    import threading
+    import time
+
+    def watch() -> None:
+        while True:
+            time.sleep(period_s)
+            if os.getppid() != parent_pid:
+                os._exit(3)
+
+    threading.Thread(target=watch, name="watch-parent", daemon=True).start()
+
+
+def _init_worker(env: dict[str, str], parent_pid: int) -> None:
     os.environ.update(env)
+    watch_parent(parent_pid)
 
 
 class LocalProcessExecutor:
@@ -58,7 +77,7 @@ class LocalProcessExecutor:
         self.workers = workers
         os.environ.update(WORKER_ENV)  # spawned children inherit it before importing numpy
         self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
-                                         initializer=_init_worker, initargs=(WORKER_ENV,))
+                                         initializer=_init_worker, initargs=(WORKER_ENV, os.getpid()))
 
     def submit(self, fn: Callable[..., Any], *args: Any) -> Future:
         return self._pool.submit(fn, *args)

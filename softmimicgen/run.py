@@ -167,8 +167,8 @@ def _run_identity(run: RunConfig) -> dict[str, Any]:
             "source": str(Path(run.source).resolve()), "shard_size": run.shard_size, "version": __version__}
 
 
-def prepare_work(run: RunConfig) -> tuple[Path, dict[int, dict[str, Any]]]:
-    """Create or resume the work directory; returns it and the complete shards found there."""
+def prepare_work(run: RunConfig):
+    """Create or resume the work directory under an exclusive lock; returns it, its complete shards and the lock."""
     output = Path(run.output)
     work = work_dir(output)
     if output.exists():
@@ -184,6 +184,7 @@ def prepare_work(run: RunConfig) -> tuple[Path, dict[int, dict[str, Any]]]:
             raise DatasetError(f"{work} holds an unfinished run with different settings; rerun that command to "
                                "resume it, or pass --overwrite to start over")
     (work / "shards").mkdir(parents=True, exist_ok=True)
+    lock = _lock_work(work)
     write_json_atomic(work / "run.json", ident)
     done: dict[int, dict[str, Any]] = {}
     for kind in ("shards", "failures"):
@@ -197,7 +198,7 @@ def prepare_work(run: RunConfig) -> tuple[Path, dict[int, dict[str, Any]]]:
             p.unlink()
             continue
         done[rec["index"]] = rec
-    return work, done
+    return work, done, lock
 
 
 def _shard_len(run: RunConfig, index: int) -> int:
@@ -231,7 +232,7 @@ def generate(run: RunConfig) -> dict[str, Any]:
     probe = make_task(cfg.task, cameras=(), **cfg.task_kwargs)  # fail fast on bad task / source
     load_source(run.source, cfg.task, probe.task_spec)
     probe.close()
-    work, done = prepare_work(run)
+    work, done, lock = prepare_work(run)
     num_shards = math.ceil(run.max_attempts / run.shard_size)
     for index in [i for i, rec in done.items() if len(rec["attempts"]) != _shard_len(run, i)]:
         _discard_shard(work, index, done)  # cut short by an earlier, smaller --max_attempts: redo it whole
@@ -278,7 +279,23 @@ def generate(run: RunConfig) -> dict[str, Any]:
         executor.shutdown(cancel=interrupted or bool(pending))
         if manager is not None:
             manager.shutdown()
-    return finish(run, work, done, num_shards, time.perf_counter() - t0)
+    try:
+        return finish(run, work, done, num_shards, time.perf_counter() - t0)
+    finally:
+        lock.close()
+
+
+def _lock_work(work: Path):
+    """An exclusive lock on the work directory for this run (two runs writing one output would mix shards)."""
+    import fcntl
+
+    handle = open(work / ".lock", "w")  # noqa: SIM115 - held open for the whole run
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError as e:
+        handle.close()
+        raise DatasetError(f"another generation run is writing {work}; wait for it or stop it first") from e
+    return handle
 
 
 def _progress_queue(workers: int):
@@ -286,8 +303,12 @@ def _progress_queue(workers: int):
     if workers == 0:
         return queue.SimpleQueue(), None
     import multiprocessing as mp
+    from multiprocessing.managers import SyncManager
 
-    manager = mp.get_context("spawn").Manager()
+    from softmimicgen.executors import watch_parent
+
+    manager = SyncManager(ctx=mp.get_context("spawn"))
+    manager.start(initializer=watch_parent, initargs=(os.getpid(),))
     return manager.Queue(), manager
 
 

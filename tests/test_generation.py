@@ -118,8 +118,18 @@ def test_kill9_then_resume(source, tmp_path):
     deadline = time.time() + 300
     while time.time() < deadline and not list(shards.glob("shard-*.json")):
         time.sleep(0.5)
-    os.killpg(proc.pid, signal.SIGKILL)  # the coordinator and its workers, mid-run
+    os.kill(proc.pid, signal.SIGKILL)  # only the coordinator, mid-run: its workers must notice and stop
     proc.wait()
+    gone = time.time() + 20
+    while time.time() < gone:
+        try:
+            os.killpg(proc.pid, 0)  # any process of the run (workers, progress manager) still alive?
+        except ProcessLookupError:
+            break
+        time.sleep(0.25)
+    else:
+        os.killpg(proc.pid, signal.SIGKILL)
+        pytest.fail("worker processes outlived the killed coordinator")
     assert not out.exists(), "an unfinished run must not look complete"
     with pytest.raises(DatasetError):
         check_dataset(out)
