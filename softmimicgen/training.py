@@ -133,6 +133,9 @@ def subprocess_env() -> dict[str, str]:
     env.setdefault("HF_HUB_OFFLINE", "1")
     env.setdefault("OPENBLAS_NUM_THREADS", "1")
     env.setdefault("MUJOCO_GL", "egl")
+    # one intra-op thread: on a shared 2-core machine torch's default thread pool made the tiny BC-RNN-GMM ~10x slower
+    # (0.4 vs 3.6-4 steps/s measured); set OMP_NUM_THREADS yourself for big models on a dedicated machine
+    env.setdefault("OMP_NUM_THREADS", "1")
     return env
 
 
