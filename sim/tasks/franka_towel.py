@@ -148,7 +148,7 @@ class FrankaTowelTask(FrankaTaskEnv):
 
     # --- scripted demonstrator --------------------------------------------------------------------------------------
     #: apex of the carry arc above the grasp height, as a fraction of the grasp-corner-to-drop-point distance
-    #: (0.4 of ~0.49 m = ~0.19 m for the 0.30 m towel: just under the flap's reach, half the diagonal, 0.21 m)
+    #: (0.4 of ~0.49 m = ~0.19 m for the 0.30 m towel: under the flap's reach, half the diagonal, 0.21 m)
     arc_height_ratio = 0.4
     #: drop point beyond corner 90 along the diagonal, metres (the corner springs back ~2 cm on release)
     overshoot = 0.065
@@ -170,8 +170,9 @@ class FrankaTowelTask(FrankaTaskEnv):
           layer lands one diagonal past the far edge (k = -1; every D' towel below scale ~0.96 failed this way);
         * too low (or too little overshoot): the large towel's flap is slack, lands short and creases at k = +1.
 
-        0.4 / 6.5 cm is the middle of the window that folds both ends of the scale range (measured: 0.45 or an
-        overshoot of 8 cm fails small towels, 0.4 with 5 cm fails large ones)."""
+        0.4 / 6.5 cm folds both ends of the scale range (96 of 100 generated attempts from four different source
+        demos; the misses are towels below scale 0.89). The window is narrow: ratio 0.42-0.45, or 0.4 with an 8 cm
+        overshoot, fails small towels; 0.38-0.39, 0.34-0.36 or 0.4 with 5 cm fails large ones."""
         rng = np.random.default_rng(seed)
         nodes = self.towel.nodes(self.data)
         a, b = nodes[self.grasp_corner], nodes[self.target_corner]
