@@ -56,6 +56,10 @@ class GenerationConfig:
     num_interpolation_steps: int | None = None
     num_fixed_steps: int | None = None
     offsets: bool = True  # randomise subtask boundaries within the spec's offset ranges
+    # the transition to a warped segment may take more steps than the spec's interpolation steps: never faster than
+    # these speeds (m/s, rad/s) - a far jump in 5 steps shakes a held object loose
+    max_interpolation_speed: float = 0.4
+    max_interpolation_angular_speed: float = 1.6
     settle_steps: int = 10  # hold the final targets; success must hold at the very end
     grasp_point_warp: bool = True  # warp the grasp point, not the wrist
     tracking_threshold: float = 0.06  # m; eef-target distance that counts as a tracking failure ...
@@ -271,6 +275,17 @@ def segment_window(seg: SourceSegment, offsets: list[int]) -> tuple[int, int]:
     return start, end
 
 
+def interpolation_steps(start: np.ndarray, end: np.ndarray, min_steps: int, fps: int, speed: float,
+                        angular_speed: float) -> int:
+    """Steps to move from ``start`` to ``end`` (4x4 poses): at least ``min_steps``, and no faster than ``speed`` m/s
+    and ``angular_speed`` rad/s at ``fps`` control steps per second."""
+    dist = float(np.linalg.norm(end[:3, 3] - start[:3, 3]))
+    r = start[:3, :3].T @ end[:3, :3]
+    angle = float(np.arccos(np.clip((np.trace(r) - 1) / 2, -1.0, 1.0)))
+    need = max(dist / speed if speed > 0 else 0.0, angle / angular_speed if angular_speed > 0 else 0.0) * fps
+    return max(int(min_steps), int(np.ceil(need)))
+
+
 def plan_subtask(env, library: SourceLibrary, config: GenerationConfig, registrar: Registrar, arm: str,
                  state: _ArmState, rng: np.random.Generator) -> tuple[Waypoints, SubtaskRecord]:
     """Choose and warp a source segment for the arm's next subtask; the waypoints to execute."""
@@ -306,7 +321,9 @@ def plan_subtask(env, library: SourceLibrary, config: GenerationConfig, registra
     record = SubtaskRecord(arm, i, spec.name, seg.episode_index, (ws, we), float(cost), len(segments), reg_s)
     if not np.all(valid):
         raise _Failure(WARP_REJECTED, where)
-    wp = interpolation(state.last_target, warped[0], state.last_gripper, spec.num_interpolation_steps)
+    steps = interpolation_steps(state.last_target, warped[0], spec.num_interpolation_steps, env.fps,
+                                config.max_interpolation_speed, config.max_interpolation_angular_speed)
+    wp = interpolation(state.last_target, warped[0], state.last_gripper, steps)
     wp = wp.then(hold(warped[0], state.last_gripper, spec.num_fixed_steps))
     wp = add_action_noise(wp.then(Waypoints(warped, gripper)), spec.action_noise, rng)
     return wp, record
