@@ -109,3 +109,15 @@ def test_config_hash_and_seeds():
     mg = GenerationConfig(mode="mimicgen")
     assert mg.subtask(SPEC[0]).selection_strategy == "nearest_object"
     assert GenerationConfig(selection_k=1).subtask(SPEC[0]).selection_k == 1
+
+
+def test_interpolation_steps_respect_speed_limits():
+    from softmimicgen.generator import interpolation_steps
+
+    a, b = np.eye(4), np.eye(4)
+    b[:3, 3] = [0.4, 0.0, 0.0]  # 0.4 m at 0.4 m/s and 20 Hz -> 20 steps
+    assert interpolation_steps(a, b, 5, 20, 0.4, 1.6) == 20
+    assert interpolation_steps(a, a, 5, 20, 0.4, 1.6) == 5  # never fewer than the spec's steps
+    c = np.eye(4)
+    c[:3, :3] = Rotation.from_euler("z", 1.6).as_matrix()  # 1.6 rad at 1.6 rad/s -> 20 steps
+    assert interpolation_steps(a, c, 5, 20, 0.4, 1.6) == 20
