@@ -36,7 +36,7 @@ from ..franka_task import ROBOT_PREFIX, FrankaTaskEnv
 from ..objects.jenga import JengaTower, PinkBlock, TowerConfig, rect_overlap
 from ..objects.whip import Whip, WhipConfig
 from ..registry import register_task
-from ..robots.panda import FINGER_TRAVEL, PANDA, TOOL_OFFSET_Z, make_panda_ik_model
+from ..robots.panda import PANDA, TOOL_OFFSET_Z, make_panda_ik_model
 from ..spec import SubtaskSpec, TaskSpec
 
 TOWER_CENTER = np.array([0.62, 0.0])
@@ -106,32 +106,16 @@ class FrankaJengaTask(FrankaTaskEnv):
         spec.visual.quality.numstacks = 6
 
     # --- episode ----------------------------------------------------------------------------------------------------
-    def reset(self, seed: int, distribution: str = "source") -> dict[str, np.ndarray]:
-        """As :meth:`FrankaTaskEnv.reset`, but from the raised home ``home_q`` with the fingers on the handle."""
-        if distribution not in ("source", "target"):
-            raise ValueError(f"distribution must be 'source' or 'target', got {distribution!r}")
-        rng = np.random.default_rng(seed)
-        m, d = self.model, self.data
-        mujoco.mj_resetData(m, d)
-        q = self.home_q + rng.uniform(-self.home_noise, self.home_noise, size=7)
-        d.qpos[self._arm_qadr] = q
-        d.qpos[self._finger_qadr] = FINGER_TRAVEL * (1.0 - HANDLE_GRIP)
-        d.ctrl[self._arm_act] = q
-        d.ctrl[self._grip_act] = PANDA.gripper_ctrl_open * (1.0 - HANDLE_GRIP)
-        self.ik.reset(q)
-        self._gripper_cmd = HANDLE_GRIP
+    initial_gripper = HANDLE_GRIP  # the fingers rest on the whip handle from the first step
+
+    @property
+    def home_qpos(self) -> np.ndarray:
+        """The raised home (tool at ``START_TOOL_POS``, so the hanging whip clears the table), radians."""
+        return getattr(self, "home_q", np.array(PANDA.home, dtype=float))
+
+    def _after_reset(self) -> None:
         if self.attach is not None:
-            self.attach.reset(d)
-        self.reset_objects(rng, distribution)
-        mujoco.mj_forward(m, d)
-        if self.attach is not None:
-            self.attach.update(d, HANDLE_GRIP)  # latch "closed" (nothing in reach, so nothing attaches)
-        mujoco.mj_step(m, d, nstep=self.settle_steps)
-        d.time = 0.0
-        mujoco.mj_forward(m, d)
-        self._step_count = 0
-        self._after_reset()
-        return self.observation()
+            self.attach.update(self.data, HANDLE_GRIP)  # latch "closed" (nothing in reach, so nothing attaches)
 
     def reset_objects(self, rng: np.random.Generator, distribution: str) -> None:
         if distribution == "source":
