@@ -5,17 +5,8 @@ Skipped as a whole when the Franka model cannot be found (set MENAGERIE_ROOT to 
 
 from __future__ import annotations
 
-import os
-from pathlib import Path
-
 import numpy as np
 import pytest
-
-_SHARED = Path(__file__).resolve().parents[2] / "shared" / "menagerie"
-if "MENAGERIE_ROOT" not in os.environ and _SHARED.is_dir():
-    os.environ["MENAGERIE_ROOT"] = str(_SHARED)
-os.environ.setdefault("MUJOCO_GL", "egl")
-
 from softmimicgen.sim.robots.panda import panda_available  # noqa: E402
 
 if not panda_available():
