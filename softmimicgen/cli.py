@@ -103,6 +103,11 @@ def build_parser() -> argparse.ArgumentParser:
     i = sub.add_parser("info", help="summarise a dataset: episodes, provenance, stats")
     i.add_argument("--dataset", required=True)
 
+    e = sub.add_parser("strip-datagen", help="copy a dataset without its datagen.* columns (faster training)")
+    e.add_argument("--dataset", required=True)
+    e.add_argument("--output", required=True)
+    e.add_argument("--overwrite", action="store_true")
+
     h = sub.add_parser("push", help="publish a dataset to the Hugging Face Hub")
     h.add_argument("--dataset", required=True)
     h.add_argument("--repo_id", required=True)
@@ -222,6 +227,13 @@ def cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_strip(args: argparse.Namespace) -> int:
+    from softmimicgen.datasets import strip_datagen
+
+    print(f"wrote {strip_datagen(args.dataset, args.output, overwrite=args.overwrite)}")
+    return 0
+
+
 def cmd_push(args: argparse.Namespace) -> int:
     from softmimicgen.datasets import push_to_hub
 
@@ -291,6 +303,7 @@ COMMANDS = {
     "generate": cmd_generate,
     "render": cmd_render,
     "info": cmd_info,
+    "strip-datagen": cmd_strip,
     "push": cmd_push,
     "registration-demo": cmd_registration_demo,
 }

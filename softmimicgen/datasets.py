@@ -433,3 +433,30 @@ def push_to_hub(root: str | Path, repo_id: str, private: bool | None = None, tag
     check_dataset(root)
     ds = LeRobotDataset(repo_id, root=root, video_backend=VIDEO_BACKEND)
     ds.push_to_hub(private=private, tags=(tags or []) + ["softmimicgen"], license="apache-2.0")
+
+
+def strip_datagen(root: str | Path, output: str | Path, overwrite: bool = False) -> Path:
+    """A copy of a dataset without its ``datagen.*`` columns, for training (provenance sidecars are kept).
+
+    LeRobot's reader copies the feature schema for every item it loads, so the extra columns make training data
+    loading about 2x slower; policies never read them.
+    """
+    from lerobot.datasets.dataset_tools import remove_feature
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    root, output = Path(root), Path(output)
+    check_dataset(root)
+    prepare_output(output, overwrite)
+    ds = LeRobotDataset(f"local/{root.name}", root=root, video_backend=VIDEO_BACKEND)
+    drop = [k for k in ds.meta.features if k.startswith(DATAGEN_PREFIX)]
+    if not drop:
+        raise DatasetError(f"{root} has no datagen features to strip")
+    partial = partial_path(output)
+    remove_feature(ds, drop, output_dir=partial, repo_id=f"local/{output.name}")
+    for name in (SIDECAR, PROVENANCE):
+        if (root / "meta" / name).is_file():
+            shutil.copy(root / "meta" / name, partial / "meta" / name)
+    if (root / "stats.json").is_file():
+        shutil.copy(root / "stats.json", partial / "stats.json")
+    os.replace(partial, output)
+    return output

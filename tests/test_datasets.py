@@ -84,3 +84,18 @@ def test_merge_keeps_order_and_provenance_and_cut(tmp_path):
     pairs = zip(frames["episode_index"], frames["datagen.scene_seed"], strict=True)
     per_episode = {int(e): int(np.ravel(s)[0]) for e, s in pairs}
     assert per_episode == {0: 10, 1: 11, 2: 20, 3: 21}  # the sidecar agrees with the frames after the merge
+
+
+def test_strip_datagen_keeps_policy_columns_and_provenance(tmp_path):
+    from softmimicgen.datasets import strip_datagen
+
+    src = _write(tmp_path / "src", [7, 8])
+    out = strip_datagen(src, tmp_path / "slim")
+    info = check_dataset(out)
+    assert "datagen.scene_seed" not in info["features"]
+    assert {"observation.state", "action"} <= set(info["features"])
+    assert info["total_episodes"] == 2 and info["total_frames"] == 24
+    assert [r["seed"] for r in read_provenance(out)] == [7, 8]
+    np.testing.assert_array_equal(read_frames(out, ["action"])["action"], read_frames(src, ["action"])["action"])
+    with pytest.raises(DatasetError, match="no datagen features"):
+        strip_datagen(out, tmp_path / "again")
