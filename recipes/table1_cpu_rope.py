@@ -11,9 +11,9 @@ import sys
 import time
 from pathlib import Path
 
-from lerobot.datasets.dataset_tools import remove_feature
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+from softmimicgen.datasets import strip_datagen
 from softmimicgen.training import make_specs, markdown_table, run_seeds
 
 OUT = Path("outputs/table1")
@@ -24,9 +24,7 @@ def slim(root: Path) -> Path:
     """A copy without datagen.* columns (lerobot's per-item feature copies scale with the column count)."""
     out = root.with_name(root.name + "_policy")
     if not out.exists():
-        ds = LeRobotDataset(f"local/{root.name}", root=root, video_backend="pyav")
-        remove_feature(ds, [k for k in ds.meta.features if k.startswith("datagen.")], output_dir=out,
-                       repo_id=f"local/{out.name}")
+        strip_datagen(root, out)
     return out
 
 summaries = {}
@@ -43,7 +41,7 @@ for name, root in (("source (1 demo)", OUT / "rope_source"), ("generated", OUT /
         shutil.rmtree(cell)
     t0 = time.time()
     res = run_seeds(f"franka_rope / {name} / bc_rnn_gmm", tr, ev, cell, seeds=SEEDS)
-    summaries[name] = {**res["summary"], "wall_s": time.time() - t0,
-                       "episodes": LeRobotDataset(f"local/{data.name}", root=data, video_backend="pyav").meta.total_episodes}
+    episodes = LeRobotDataset(f"local/{data.name}", root=data, video_backend="pyav").meta.total_episodes
+    summaries[name] = {**res["summary"], "wall_s": time.time() - t0, "episodes": episodes}
     (OUT / "table1.json").write_text(json.dumps(summaries, indent=2))
 print(markdown_table(summaries, title=f"Table 1, franka_rope, cpu profile, steps {STEPS}, seeds {SEEDS}"))
