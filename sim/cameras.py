@@ -14,8 +14,14 @@ SCENE_CAMERA = "scene"
 
 def look_at_quat(eye: np.ndarray, target: np.ndarray, up: tuple[float, float, float] = (0.0, 0.0, 1.0)) -> np.ndarray:
     """Camera orientation (wxyz quaternion, world) looking from ``eye`` at ``target`` (metres), ``up`` world."""
+    return view_quat(np.asarray(target, float) - np.asarray(eye, float), up)
+
+
+def view_quat(view: np.ndarray, up: tuple[float, float, float] = (0.0, 0.0, 1.0)) -> np.ndarray:
+    """Orientation (wxyz quaternion, parent frame) of a MuJoCo camera whose view (its -z axis) points along
+    ``view`` with ``up`` roughly up in the image."""
     up = np.asarray(up, float)
-    z = np.asarray(eye, float) - np.asarray(target, float)
+    z = -np.asarray(view, float)
     z /= np.linalg.norm(z)
     x = np.cross(up, z)
     x /= np.linalg.norm(x)

@@ -21,6 +21,7 @@ import mujoco
 import numpy as np
 
 from ..arena import CONTACT_DEFORMABLE, CONTACT_RIGID
+from .rigid import body_pose
 
 #: nominal tower placement in the compiled model (world x, y), metres; ``set_pose`` moves it
 NOMINAL_XY = (0.6, 0.0)
@@ -249,10 +250,7 @@ class PinkBlock:
         self.geom_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"{self.tower.pink_body}_geom")
 
     def pose(self, data: mujoco.MjData) -> np.ndarray:
-        pose = np.eye(4)
-        pose[:3, :3] = data.xmat[self.body_id].reshape(3, 3)
-        pose[:3, 3] = data.xpos[self.body_id]
-        return pose
+        return body_pose(data, self.body_id)
 
     def nodes(self, data: mujoco.MjData) -> np.ndarray:
         pose = self.pose(data)

@@ -11,6 +11,14 @@ import numpy as np
 from ..arena import CONTACT_DEFORMABLE, CONTACT_RIGID
 
 
+def body_pose(data: mujoco.MjData, body_id: int) -> np.ndarray:
+    """Pose (4x4, world, metres) of a body from ``data.xpos`` / ``data.xmat``."""
+    pose = np.eye(4)
+    pose[:3, :3] = data.xmat[body_id].reshape(3, 3)
+    pose[:3, 3] = data.xpos[body_id]
+    return pose
+
+
 @dataclass(frozen=True)
 class CubeConfig:
     """Cube parameters (SI units)."""
@@ -60,10 +68,7 @@ class Cube:
 
     def pose(self, data: mujoco.MjData) -> np.ndarray:
         """Body pose (4x4, world)."""
-        pose = np.eye(4)
-        pose[:3, :3] = data.xmat[self.body_id].reshape(3, 3)
-        pose[:3, 3] = data.xpos[self.body_id]
-        return pose
+        return body_pose(data, self.body_id)
 
     def nodes(self, data: mujoco.MjData) -> np.ndarray:
         pose = self.pose(data)

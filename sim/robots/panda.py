@@ -23,6 +23,7 @@ import mujoco
 import numpy as np
 
 from ..arena import CONTACT_DEFORMABLE, CONTACT_RIGID, CONTACT_ROBOT
+from ..cameras import view_quat
 
 MENAGERIE_NAME = "franka_emika_panda"
 #: distance from the hand frame origin to the point between the finger pads (hand z axis), metres
@@ -129,14 +130,7 @@ def prepare_panda_spec(
 def _wrist_camera_quat() -> np.ndarray:
     """Camera frame in the hand frame: camera -z (view) along hand +z (approach), tilted 20 deg towards the fingers."""
     view = np.array([-np.sin(np.deg2rad(20.0)), 0.0, np.cos(np.deg2rad(20.0))])
-    up = np.array([1.0, 0.0, 0.0])
-    z = -view
-    x = np.cross(up, z)
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    quat = np.zeros(4)
-    mujoco.mju_mat2Quat(quat, np.stack([x, y, z], axis=1).ravel())
-    return quat
+    return view_quat(view, up=(1.0, 0.0, 0.0))
 
 
 def make_panda_ik_model() -> mujoco.MjModel:
