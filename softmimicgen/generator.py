@@ -78,6 +78,10 @@ class GenerationConfig:
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
+    def registration_kwargs(self, kind: str) -> dict[str, Any]:
+        """Fit settings for one registration kind (``"tps"`` or ``"rpm"``) as keyword arguments."""
+        return dict(self.registration.get(kind, {}))
+
     def hash(self) -> str:
         """A short hash of every setting that changes attempts (not output paths, workers or limits)."""
         return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True, default=str).encode()).hexdigest()[:12]
@@ -212,13 +216,13 @@ class Registrar:
             return warp, pose_distance(seg.start_object_pose(start), now["pose"])
         src = seg.start_nodes(start)
         if mode == "soft-rpm":
-            warp = fit_tps_rpm(src, now["cloud"], **self.config.registration.get("rpm", {}))
+            warp = fit_tps_rpm(src, now["cloud"], **self.config.registration_kwargs("rpm"))
             return warp, float(warp.cost)
         key = (seg.episode_index, obj, start)
         if key not in self._solvers:
             from softmimicgen.registration import TPSSolver
 
-            self._solvers[key] = TPSSolver(src, **self.config.registration.get("tps", {}))
+            self._solvers[key] = TPSSolver(src, **self.config.registration_kwargs("tps"))
         warp = self._solvers[key].fit(now["nodes"])
         return warp, float(warp.cost)
 
