@@ -24,6 +24,7 @@ import numpy as np
 
 from ..arena import CONTACT_DEFORMABLE, CONTACT_RIGID, CONTACT_ROBOT
 from ..cameras import view_quat
+from .base import EndEffectorSpec, ParallelGripper, RobotDescription
 
 MENAGERIE_NAME = "franka_emika_panda"
 #: distance from the hand frame origin to the point between the finger pads (hand z axis), metres
@@ -136,3 +137,20 @@ def _wrist_camera_quat() -> np.ndarray:
 def make_panda_ik_model() -> mujoco.MjModel:
     """Robot-only model (Panda + tool site, no scene) for inverse kinematics."""
     return prepare_panda_spec(wrist_camera=False).compile()
+
+
+def panda_robot(prefix: str = "panda/", mount_pos: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                mount_quat: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0),
+                home: tuple[float, ...] | None = None, eef_name: str = "arm") -> RobotDescription:
+    """The prepared Panda as a robot part: one end effector ``eef_name`` (7 arm joints, ``tool`` site, a parallel
+    gripper of command width 1, wrist camera ``wrist``)."""
+    eef = EndEffectorSpec(
+        name=eef_name, arm_joints=PANDA.arm_joints, arm_actuators=PANDA.arm_actuators, site=PANDA.tool_site,
+        command=ParallelGripper(actuator=PANDA.gripper_actuator, ctrl_open=PANDA.gripper_ctrl_open, ctrl_closed=0.0,
+                                finger_joints=PANDA.finger_joints, finger_open=(FINGER_TRAVEL, FINGER_TRAVEL),
+                                finger_closed=(0.0, 0.0), finger_bodies=PANDA.finger_bodies),
+        home=tuple(home if home is not None else PANDA.home), hand_body=PANDA.hand_body,
+        wrist_camera=PANDA.wrist_camera)
+    return RobotDescription(name=MENAGERIE_NAME, build=lambda grasp_mode: prepare_panda_spec(grasp_mode=grasp_mode),
+                            prefix=prefix, end_effectors=(eef,), mount_pos=mount_pos, mount_quat=mount_quat,
+                            base_body="link0")
