@@ -12,14 +12,13 @@ Modes:
 
 from __future__ import annotations
 
-import hashlib
-import json
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
 
+from softmimicgen.config import GenerationConfig
 from softmimicgen.recording import make_frame
 from softmimicgen.selection import Candidate, needs_all_registrations, select
 from softmimicgen.sim.spec import SubtaskSpec
@@ -36,70 +35,6 @@ GRASP_MISSED = "grasp_missed"
 TASK_FAILURE = "task_failure"
 TIMEOUT = "step_limit"
 SIM_ERROR = "sim_error"
-
-
-@dataclass
-class GenerationConfig:
-    """Everything an attempt depends on (hashed into provenance). Distances in metres, angles in radians."""
-
-    task: str = "franka_rope"
-    mode: str = "soft"
-    seed: int = 0
-    distribution: str = "target"
-    task_kwargs: dict[str, Any] = field(default_factory=dict)  # e.g. {"variant": "half_bent"}
-    cameras: bool = True
-    image_size: int = 84
-    # per-subtask overrides of the task spec (None = the task's default)
-    selection_strategy: str | None = None
-    selection_k: int | None = None
-    action_noise: float | None = None
-    num_interpolation_steps: int | None = None
-    num_fixed_steps: int | None = None
-    offsets: bool = True  # randomise subtask boundaries within the spec's offset ranges
-    # the transition to a warped segment may take more steps than the spec's interpolation steps: never faster than
-    # these speeds (m/s, rad/s) - a far jump in 5 steps shakes a held object loose
-    max_interpolation_speed: float = 0.4
-    max_interpolation_angular_speed: float = 1.6
-    settle_steps: int = 10  # hold the final targets; success must hold at the very end
-    grasp_point_warp: bool = True  # warp the grasp point, not the wrist
-    tracking_threshold: float = 0.06  # m; eef-target distance that counts as a tracking failure ...
-    tracking_patience: int = 10  # ... for this many consecutive steps
-    grasp_patience: int = 10  # steps after a close command by which the env must report a grasp
-    max_condition: float = 10.0  # reject warps whose Jacobian condition number exceeds this
-    rpm_points: int = 200  # point-cloud size in soft-rpm mode
-    registration: dict[str, Any] = field(default_factory=dict)  # fit settings passed to the registration
-
-    def __post_init__(self) -> None:
-        if self.mode not in MODES:
-            raise ValueError(f"unknown mode {self.mode!r}; choose one of {', '.join(MODES)}")
-        if self.distribution not in ("source", "target"):
-            raise ValueError(f"distribution must be 'source' or 'target', got {self.distribution!r}")
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-    def registration_kwargs(self, kind: str) -> dict[str, Any]:
-        """Fit settings for one registration kind (``"tps"`` or ``"rpm"``) as keyword arguments."""
-        return dict(self.registration.get(kind, {}))
-
-    def hash(self) -> str:
-        """A short hash of every setting that changes attempts (not output paths, workers or limits)."""
-        return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True, default=str).encode()).hexdigest()[:12]
-
-    def subtask(self, spec: SubtaskSpec) -> SubtaskSpec:
-        """The task's subtask spec with this config's overrides applied."""
-        over = {
-            "selection_strategy": self.selection_strategy,
-            "selection_k": self.selection_k,
-            "action_noise": self.action_noise,
-            "num_interpolation_steps": self.num_interpolation_steps,
-            "num_fixed_steps": self.num_fixed_steps,
-        }
-        spec = replace(spec, **{k: v for k, v in over.items() if v is not None})
-        by_cost = spec.selection_strategy == "registration_cost"
-        if self.mode == "mimicgen" and self.selection_strategy is None and by_cost:
-            spec = replace(spec, selection_strategy="nearest_object")  # MimicGen has no registration cost
-        return spec
 
 
 def attempt_seed(base_seed: int, attempt: int) -> int:
