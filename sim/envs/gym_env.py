@@ -12,7 +12,6 @@ Reward is 1.0 on success, else 0.0; the episode terminates on success and is tru
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Sequence
 from typing import Any
 
@@ -32,23 +31,21 @@ GYM_IDS: dict[str, str] = {
     "franka_cube_stack": "softmimicgen/FrankaCubeStack-v0",
     "toy_reach": "softmimicgen/ToyReach-v0",
 }
-#: generic id: ``gym.make(GENERIC_GYM_ID, task="<name or module:Class>")``
+#: generic id: ``gym.make(GENERIC_GYM_ID, task="<registered task name>")``
 GENERIC_GYM_ID = "softmimicgen/Task-v0"
 
 
 def make_task_env(task: str | TaskEnv, **task_kwargs: Any) -> TaskEnv:
-    """Resolve ``task`` into a TaskEnv: an instance (returned as is), ``"module.path:ClassName"``, ``"toy_reach"``,
-    or a name known to ``softmimicgen.sim.registry.make_task``."""
+    """Resolve ``task`` into a TaskEnv: an instance (returned as is) or a name in the task registry
+    (``softmimicgen.sim.registry.make_task``).
+
+    Names only: a ``"module:Callable"`` string is refused (``ValueError``), so an env config (a lerobot
+    ``train_config.json``, ``--env.task``) can never import and call code. Third-party tasks register themselves by
+    import or through the ``softmimicgen.tasks`` entry-point group (see :mod:`softmimicgen.sim.registry`).
+    """
     if isinstance(task, TaskEnv):
         return task
-    if ":" in task:
-        module, cls_name = task.split(":", 1)
-        return getattr(importlib.import_module(module), cls_name)(**task_kwargs)
-    if task == "toy_reach":
-        from .toy import ToyReachTask
-
-        return ToyReachTask(**task_kwargs)
-    from ..registry import make_task  # written by the task engineers
+    from ..registry import make_task
 
     return make_task(task, **task_kwargs)
 
@@ -73,7 +70,7 @@ class SoftMimicGenGymEnv(gym.Env):
     """A SoftMimicGen task as a gymnasium env.
 
     Args:
-        task: a TaskEnv, a registry name (``"franka_rope"``) or ``"module:Class"``.
+        task: a TaskEnv or a task registry name (``"franka_rope"``); module paths are refused.
         distribution: initial-state distribution for ``reset``: ``"target"`` (D', evaluation) or ``"source"`` (D).
         cameras: cameras put under ``pixels``; ``None`` = all cameras in the task's features, ``()`` = none.
         image_size: side (px) of rendered camera images when the task's observation has no image for a camera.

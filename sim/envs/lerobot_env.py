@@ -3,7 +3,8 @@
 Register it by importing this module; from the lerobot CLIs, pass
 ``--env.discover_packages_path=softmimicgen.lerobot_plugin`` (which also registers the BC-RNN-GMM policy).
 Features are read from the task itself (``TaskEnv.features``) when not given, so any task built by
-``softmimicgen.sim.registry.make_task`` (or ``"module:Class"``, or ``"toy_reach"``) works without a table here.
+``softmimicgen.sim.registry.make_task`` works without a table here. Tasks come from the registry only: a
+``"module:Callable"`` task (e.g. in a downloaded ``train_config.json``) is refused, never imported.
 """
 
 from __future__ import annotations
@@ -46,8 +47,8 @@ class SoftMimicGenEnvConfig(EnvConfig):
     """SoftMimicGen task for ``lerobot-eval`` / ``lerobot-train --env.type=softmimicgen``.
 
     Attributes:
-        task: task registry name (``franka_rope``, ``franka_towel``, ``franka_jenga``, ``franka_cube_stack``),
-            ``toy_reach``, or ``module:Class``.
+        task: task registry name (``franka_rope``, ``franka_towel``, ``franka_jenga``, ``franka_cube_stack``,
+            ``toy_reach``, or a third-party task registered by import or the ``softmimicgen.tasks`` entry points).
         fps: control rate (Hz); 0 = read from the task.
         episode_length: step limit; 0 = the task's ``max_episode_steps``.
         distribution: ``target`` (D', the evaluation distribution) or ``source`` (D).
