@@ -50,7 +50,7 @@ _ARENA_XML = """
       contype="0" conaffinity="0" group="1"/>
     <geom name="floor" type="plane" pos="0 0 -0.75" size="3 3 0.1" material="floor" contype="0" conaffinity="0"
       group="1"/>
-    <frame name="robot_base" pos="{base}"/>
+    {mounts}
     {bodies}
   </worldbody>
   {extra}
@@ -69,6 +69,8 @@ def build_arena_spec(
     option_extra: str = "",
     offscreen_size: tuple[int, int] = (640, 480),
     model_name: str = "softmimicgen_scene",
+    mounts: tuple[tuple[str, tuple[float, ...], tuple[float, ...]], ...] = (("robot_base", ROBOT_BASE_POS,
+                                                                           (1.0, 0.0, 0.0, 0.0)),),
 ) -> mujoco.MjSpec:
     """Arena spec with object MJCF fragments inserted.
 
@@ -80,12 +82,16 @@ def build_arena_spec(
         timestep: physics step, seconds.
         table_friction: sliding, torsional, rolling friction of the table top.
         offscreen_size: largest offscreen render (width, height), pixels.
+        mounts: ``(frame name, position (m), quaternion wxyz)`` of each robot mount frame, world.
     """
+    mount_xml = "\n    ".join(
+        f'<frame name="{name}" pos="{" ".join(str(v) for v in pos)}" quat="{" ".join(str(v) for v in quat)}"/>'
+        for name, pos, quat in mounts)
     xml = _ARENA_XML.format(
         model=model_name, timestep=timestep, integrator=integrator, cone=cone, option_extra=option_extra,
         offwidth=offscreen_size[0], offheight=offscreen_size[1], assets=assets_xml, table_z=TABLE_HEIGHT,
         table_body_z=TABLE_HEIGHT - 0.372, rigid=CONTACT_RIGID, both=CONTACT_RIGID | CONTACT_DEFORMABLE,
-        table_friction=table_friction, base=" ".join(str(v) for v in ROBOT_BASE_POS), bodies=bodies_xml,
+        table_friction=table_friction, mounts=mount_xml, bodies=bodies_xml,
         extra=extra_xml,
     )
     return mujoco.MjSpec.from_string(xml)

@@ -131,6 +131,11 @@ class TaskEnv(ABC):
     def is_success(self) -> bool:
         """Task success in the current state (the generator checks it at the end of the episode)."""
 
+    def is_grasping(self, arm: str) -> bool | None:
+        """Whether ``arm`` holds an object now, or None when the task cannot tell (the generator's grasp monitor
+        then checks nothing for it)."""
+        return None
+
     def failure_reason(self) -> str | None:
         """Optional: why the current state is a failure (e.g. ``"object_dropped"``), else None."""
         return None

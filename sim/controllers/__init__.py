@@ -1,6 +1,6 @@
 """Controllers: end-effector pose -> joint targets (IK), and attach-on-close grasping."""
 
 from .attach import AttachGrasp
-from .ik import EefIKController
+from .ik import WholeBodyIK
 
-__all__ = ["AttachGrasp", "EefIKController"]
+__all__ = ["AttachGrasp", "WholeBodyIK"]

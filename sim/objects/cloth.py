@@ -18,6 +18,7 @@ import mujoco
 import numpy as np
 
 from ..arena import CONTACT_DEFORMABLE
+from .base import SceneObject
 
 
 @dataclass(frozen=True)
@@ -79,7 +80,7 @@ def grid_lines_subset(count: int, stride: int = 2) -> np.ndarray:
     return np.asarray([grid_index(ix, iy, count) for ix in lines for iy in lines], dtype=np.int64)
 
 
-class Towel:
+class Towel(SceneObject):
     """Towel object. ``nodes`` are all ``count**2`` vertices in flat index order (N,3), world, metres."""
 
     soft = True
@@ -100,7 +101,7 @@ class Towel:
     def spacing(self) -> float:
         return self.config.spacing
 
-    def vertex_body_names(self) -> list[str]:
+    def grasp_targets(self) -> list[str]:
         return [f"{self.name}_{k}" for k in range(self.num_vertices)]
 
     # --- build ------------------------------------------------------------------------------------------------------
@@ -135,7 +136,7 @@ class Towel:
         if n != self.num_vertices:
             raise ValueError(f"flex {self.name!r} has {n} vertices, expected {self.num_vertices}")
         self.body_ids = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b)
-                                  for b in self.vertex_body_names()])
+                                  for b in self.grasp_targets()])
         self._qadr = np.array([model.jnt_qposadr[model.body_jntadr[b]] for b in self.body_ids])
         self._dadr = np.array([model.jnt_dofadr[model.body_jntadr[b]] for b in self.body_ids])
         root = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"{self.name}_root")
@@ -153,6 +154,9 @@ class Towel:
         self.model.flexedge_length0[self._edges] = self._length0 * self.scale
 
     # --- runtime ----------------------------------------------------------------------------------------------------
+    def segmentation(self) -> tuple[int, int]:
+        return int(mujoco.mjtObj.mjOBJ_FLEX), int(self.flex_id)
+
     def nodes(self, data: mujoco.MjData) -> np.ndarray:
         """Vertex positions (N,3), world, metres (valid after ``mj_forward``)."""
         return data.flexvert_xpos[self._vadr:self._vadr + self.num_vertices].copy()

@@ -21,6 +21,7 @@ import mujoco
 import numpy as np
 
 from ..arena import CONTACT_DEFORMABLE, CONTACT_RIGID
+from .base import SceneObject
 from .rigid import body_pose
 
 #: nominal tower placement in the compiled model (world x, y), metres; ``set_pose`` moves it
@@ -79,7 +80,7 @@ def rect_overlap(a: np.ndarray, b: np.ndarray) -> bool:
     return True
 
 
-class JengaTower:
+class JengaTower(SceneObject):
     """The tower (object ``"tower"``): every block except the pink one.
 
     ``nodes`` are the centres of the non-pink blocks, bottom layer first (3 * layers - 1, 3), world, metres.
@@ -104,7 +105,7 @@ class JengaTower:
         """Non-pink block bodies, bottom layer first."""
         return [self.block_body(*ls) for ls in self.slots if ls != self.pink_slot]
 
-    def vertex_body_names(self) -> list[str]:
+    def grasp_targets(self) -> list[str]:
         return self.block_bodies()
 
     def local_pose(self, layer: int, slot: int, protrusion: float = 0.0) -> tuple[np.ndarray, float]:
@@ -221,7 +222,7 @@ class JengaTower:
         return bool(np.all(np.abs(z) < tol))
 
 
-class PinkBlock:
+class PinkBlock(SceneObject):
     """The pink block of a :class:`JengaTower` (object ``"pink"``); its mjcf comes with the tower.
 
     ``nodes`` are its 8 corners followed by its 6 face centres (14,3), world, metres; the body frame is the block
@@ -239,7 +240,7 @@ class PinkBlock:
         faces = np.concatenate([np.diag(half), -np.diag(half)])
         self.local_nodes = np.concatenate([corners, faces])
 
-    def vertex_body_names(self) -> list[str]:
+    def grasp_targets(self) -> list[str]:
         return [self.tower.pink_body]
 
     def mjcf(self) -> str:
@@ -251,6 +252,9 @@ class PinkBlock:
 
     def pose(self, data: mujoco.MjData) -> np.ndarray:
         return body_pose(data, self.body_id)
+
+    def segmentation(self) -> tuple[int, int]:
+        return int(mujoco.mjtObj.mjOBJ_GEOM), int(self.geom_id)
 
     def nodes(self, data: mujoco.MjData) -> np.ndarray:
         pose = self.pose(data)

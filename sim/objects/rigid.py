@@ -9,6 +9,7 @@ import mujoco
 import numpy as np
 
 from ..arena import CONTACT_DEFORMABLE, CONTACT_RIGID
+from .base import SceneObject
 
 
 def body_pose(data: mujoco.MjData, body_id: int) -> np.ndarray:
@@ -29,7 +30,7 @@ class CubeConfig:
     rgba: tuple[float, float, float, float] = (0.2, 0.4, 0.9, 1.0)
 
 
-class Cube:
+class Cube(SceneObject):
     """A free cube. ``nodes`` are its 8 corners followed by its 6 face centres (14,3), world, metres; the body frame is
     the cube centre, axes along the edges."""
 
@@ -44,7 +45,7 @@ class Cube:
         #: node coordinates in the body frame (14,3)
         self.local_nodes = np.concatenate([corners, faces])
 
-    def vertex_body_names(self) -> list[str]:
+    def grasp_targets(self) -> list[str]:
         return [self.name]
 
     def mjcf(self) -> str:
@@ -69,6 +70,9 @@ class Cube:
     def pose(self, data: mujoco.MjData) -> np.ndarray:
         """Body pose (4x4, world)."""
         return body_pose(data, self.body_id)
+
+    def segmentation(self) -> tuple[int, int]:
+        return int(mujoco.mjtObj.mjOBJ_GEOM), int(self.geom_id)
 
     def nodes(self, data: mujoco.MjData) -> np.ndarray:
         pose = self.pose(data)

@@ -16,6 +16,7 @@ import mujoco
 import numpy as np
 
 from ..arena import CONTACT_DEFORMABLE
+from .base import SceneObject
 
 
 @dataclass(frozen=True)
@@ -34,7 +35,7 @@ class RopeConfig:
     rgba: tuple[float, float, float, float] = (0.85, 0.25, 0.15, 1.0)
 
 
-class Rope:
+class Rope(SceneObject):
     """Rope object. ``nodes`` are all vertices in index order (N,3), world, metres."""
 
     soft = True
@@ -51,7 +52,7 @@ class Rope:
     def spacing(self) -> float:
         return self.config.length / (self.config.num_vertices - 1)
 
-    def vertex_body_names(self) -> list[str]:
+    def grasp_targets(self) -> list[str]:
         return [f"{self.name}_{i}" for i in range(self.config.num_vertices)]
 
     # --- build ------------------------------------------------------------------------------------------------------
@@ -80,7 +81,7 @@ class Rope:
         n = int(model.flex_vertnum[self.flex_id])
         assert n == self.config.num_vertices, (n, self.config.num_vertices)
         self.body_ids = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b)
-                                  for b in self.vertex_body_names()])
+                                  for b in self.grasp_targets()])
         self._qadr = np.array([model.jnt_qposadr[model.body_jntadr[b]] for b in self.body_ids])
         self._vadr_dof = np.array([model.jnt_dofadr[model.body_jntadr[b]] for b in self.body_ids])
         root = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"{self.name}_root")
@@ -91,6 +92,9 @@ class Rope:
         self._twist_dadr = np.array([model.jnt_dofadr[j] for j in twist], dtype=int)
 
     # --- runtime ----------------------------------------------------------------------------------------------------
+    def segmentation(self) -> tuple[int, int]:
+        return int(mujoco.mjtObj.mjOBJ_FLEX), int(self.flex_id)
+
     def nodes(self, data: mujoco.MjData) -> np.ndarray:
         """Vertex positions (N,3), world, metres (valid after ``mj_forward``/``mj_kinematics``)."""
         return data.flexvert_xpos[self._vadr:self._vadr + self.config.num_vertices].copy()

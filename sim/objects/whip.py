@@ -21,6 +21,7 @@ import mujoco
 import numpy as np
 
 from ..arena import CONTACT_DEFORMABLE
+from .base import SceneObject
 
 
 @dataclass(frozen=True)
@@ -62,7 +63,7 @@ class WhipConfig:
         return self.handle_length + (self.num_vertices - self.pinned) * self.spacing
 
 
-class Whip:
+class Whip(SceneObject):
     """Whip object. ``nodes`` are all rod vertices, handle end (0) to tip (N-1), world, metres."""
 
     soft = True
@@ -75,7 +76,7 @@ class Whip:
     def num_vertices(self) -> int:
         return self.config.num_vertices
 
-    def vertex_body_names(self) -> list[str]:
+    def grasp_targets(self) -> list[str]:
         """Bodies of the free (unpinned) vertices."""
         return [f"{self.name}/rod_{k}" for k in range(self.config.pinned, self.config.num_vertices)]
 
@@ -125,6 +126,9 @@ class Whip:
         if int(model.flex_vertnum[self.flex_id]) != self.num_vertices:
             raise ValueError(f"flex {self.name!r} vertex count mismatch")
         self.handle_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"{self.name}/handle")
+
+    def segmentation(self) -> tuple[int, int]:
+        return int(mujoco.mjtObj.mjOBJ_FLEX), int(self.flex_id)
 
     def nodes(self, data: mujoco.MjData) -> np.ndarray:
         """Rod vertex positions (N,3), world, metres (valid after ``mj_forward``)."""

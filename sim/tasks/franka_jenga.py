@@ -30,13 +30,13 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from ..controllers.ik import EefIKController
+from ..controllers.ik import WholeBodyIK
 from ..controllers.waypoints import Segment, down_pose
 from ..franka_task import ROBOT_PREFIX, FrankaTaskEnv
 from ..objects.jenga import JengaTower, PinkBlock, TowerConfig, rect_overlap
 from ..objects.whip import Whip, WhipConfig
 from ..registry import register_task
-from ..robots.panda import PANDA, TOOL_OFFSET_Z, make_panda_ik_model
+from ..robots.panda import PANDA, TOOL_OFFSET_Z
 from ..spec import SubtaskSpec, TaskSpec
 
 TOWER_CENTER = np.array([0.62, 0.0])
@@ -80,12 +80,14 @@ class FrankaJengaTask(FrankaTaskEnv):
         self.pink: PinkBlock = self._objects["pink"]
         self.whip: Whip = self._objects["whip"]
         # a raised home: IK from the Panda home to the start pose, then use it as rest posture and reset pose
-        ik = EefIKController(make_panda_ik_model(), PANDA.tool_site, np.array(PANDA.home), max_joint_step=0.05)
-        ik.reset(np.array(PANDA.home))
+        joints = [ROBOT_PREFIX + j for j in PANDA.arm_joints]
+        ik = WholeBodyIK(self.ik.model, {"arm": (ROBOT_PREFIX + PANDA.tool_site, joints)},
+                         dict(zip(joints, PANDA.home, strict=True)), max_joint_step=0.05)
+        ik.reset({"arm": np.array(PANDA.home)})
         for _ in range(120):
-            q = ik.solve(down_pose(START_TOOL_POS, 0.0))
+            q = ik.solve({"arm": down_pose(START_TOOL_POS, 0.0)})["arm"]
         self.home_q = q
-        self.ik = EefIKController(make_panda_ik_model(), PANDA.tool_site, self.home_q)
+        self.ik = self._make_ik()
         self._pink_dadr = self.tower._pink_dadr
 
     def build_objects(self) -> list:
@@ -108,10 +110,9 @@ class FrankaJengaTask(FrankaTaskEnv):
     # --- episode ----------------------------------------------------------------------------------------------------
     initial_gripper = HANDLE_GRIP  # the fingers rest on the whip handle from the first step
 
-    @property
-    def home_qpos(self) -> np.ndarray:
+    def home_qpos(self, arm: str) -> np.ndarray:
         """The raised home (tool at ``START_TOOL_POS``, so the hanging whip clears the table), radians."""
-        return getattr(self, "home_q", np.array(PANDA.home, dtype=float))
+        return np.array(self.home_q, dtype=float) if hasattr(self, "home_q") else super().home_qpos(arm)
 
     def _after_reset(self) -> None:
         if self.attach is not None:
@@ -152,7 +153,7 @@ class FrankaJengaTask(FrankaTaskEnv):
 
     def is_grasping(self, arm: str = "arm") -> bool | None:
         """The whip handle is fixed in the hand for the whole episode: the arm always holds it."""
-        self._check_arm(arm)
+        self._eef(arm)
         return True
 
     def subtask_signals(self) -> dict[str, bool]:
