@@ -4,10 +4,12 @@ An attempt is a pure function of (config, source library, scene seed). Each arm 
 waypoint queue (the per-arm data model of Isaac Lab Mimic); single-arm tasks go through the same path. The
 episode is kept only if the task succeeds at the end, after ``settle_steps`` of holding the last targets.
 
-Modes:
-* ``soft``: thin-plate spline on the simulator's node correspondence (the SoftMimicGen paper).
-* ``soft-rpm``: TPS-RPM between the source nodes and a correspondence-free point cloud of the object now.
-* ``mimicgen``: the rigid transform ``T_now . T_src^-1`` of an object frame (the MimicGen baseline).
+Registration is chosen per subtask from a registry of strategies (:mod:`softmimicgen.registration.strategies`):
+* ``soft``: thin-plate spline on the simulator's node correspondence (the SoftMimicGen paper) for soft subtasks,
+  the rigid object-frame transform for rigid ones (``SubtaskSpec.soft=False``).
+* ``soft-rpm``: TPS-RPM between the source nodes and a correspondence-free point cloud of the object now (soft
+  subtasks), rigid for rigid ones.
+* ``mimicgen``: the rigid transform ``T_now . T_src^-1`` of an object frame everywhere (the MimicGen baseline).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import numpy as np
 
 from softmimicgen.config import GenerationConfig
 from softmimicgen.recording import make_frame
+from softmimicgen.registration import Observation, RegistrationStrategy, Warp, make_registration, strategy_name
 from softmimicgen.selection import Candidate, needs_all_registrations, select
 from softmimicgen.sim.spec import SubtaskSpec
 from softmimicgen.source import SourceLibrary, SourceSegment
@@ -126,49 +129,46 @@ class GraspMonitor:
 
 
 # --------------------------------------------------------------------------------------------------------------
-# registration per mode
+# registration per subtask
 # --------------------------------------------------------------------------------------------------------------
 class Registrar:
-    """Registers a source segment's start-of-segment object state to the object now, per mode.
+    """The registration strategies of one generation config, chosen per subtask (see
+    :func:`softmimicgen.registration.strategy_name`): in ``soft`` mode TPS on nodes for soft subtasks and the rigid
+    object-frame transform for rigid ones, in ``soft-rpm`` TPS-RPM / rigid, in ``mimicgen`` rigid everywhere; a
+    subtask's explicit ``registration`` wins in the soft modes.
 
-    Known-correspondence TPS solvers are cached per (episode, object, frame): the factorisation depends only on the
-    source nodes, so every new scene against the same segment start is a cheap solve.
+    One instance per strategy name lives as long as the registrar, so the TPS strategy's solver cache (one
+    factorisation per source segment start) is shared by every attempt of a worker.
     """
+
+    #: strategy name -> the config's fit-settings kind (``GenerationConfig.registration_kwargs``)
+    SETTINGS_KIND = {"tps": "tps", "tps_rpm": "rpm"}
 
     def __init__(self, config: GenerationConfig) -> None:
         self.config = config
-        self._solvers: dict[tuple[int, str, int], Any] = {}
+        self._strategies: dict[str, RegistrationStrategy] = {}
 
-    def register(self, seg: SourceSegment, start: int, now: dict[str, Any]):
-        from softmimicgen.registration import fit_rigid, fit_tps_rpm  # noqa: F401 - fit_rigid used by rigid specs
+    def name(self, spec: SubtaskSpec) -> str:
+        """The strategy name for a subtask under this config's mode."""
+        return strategy_name(self.config.mode, spec.soft, spec.registration)
 
-        mode = self.config.mode
-        obj = seg.spec.object_ref
-        if mode == "mimicgen":
-            from softmimicgen.registration import rigid_from_poses
+    def strategy(self, spec: SubtaskSpec) -> RegistrationStrategy:
+        name = self.name(spec)
+        if name not in self._strategies:
+            kind = self.SETTINGS_KIND.get(name)
+            settings = self.config.registration_kwargs(kind) if kind is not None else {}
+            if name == "tps_rpm":
+                settings = {"num_points": self.config.rpm_points, **settings}
+            self._strategies[name] = make_registration(name, **settings)
+        return self._strategies[name]
 
-            warp = rigid_from_poses(seg.start_object_pose(start), now["pose"])
-            return warp, pose_distance(seg.start_object_pose(start), now["pose"])
-        src = seg.start_nodes(start)
-        if mode == "soft-rpm":
-            warp = fit_tps_rpm(src, now["cloud"], **self.config.registration_kwargs("rpm"))
-            return warp, float(warp.cost)
-        key = (seg.episode_index, obj, start)
-        if key not in self._solvers:
-            from softmimicgen.registration import TPSSolver
+    def observe(self, env, spec: SubtaskSpec, rng: np.random.Generator) -> Observation:
+        """What the subtask's strategy observes of its object in the current scene."""
+        return self.strategy(spec).observe(env, spec.object_ref, rng)
 
-            self._solvers[key] = TPSSolver(src, **self.config.registration_kwargs("tps"))
-        warp = self._solvers[key].fit(now["nodes"])
-        return warp, float(warp.cost)
-
-
-def observe_object(env, name: str, mode: str, rng: np.random.Generator, rpm_points: int) -> dict[str, Any]:
-    """What the generator observes of an object in the current scene for a mode."""
-    if mode == "mimicgen":
-        return {"pose": env.object_pose(name)}
-    if mode == "soft-rpm":
-        return {"cloud": env.object_point_cloud(name, rng, rpm_points)}
-    return {"nodes": env.object_nodes(name)}
+    def register(self, seg: SourceSegment, start: int, now: Observation) -> tuple[Warp, float]:
+        """Warp from ``seg``'s object at frame ``start`` to the observation ``now``, and its cost."""
+        return self.strategy(seg.spec).register(seg.start_state(start), now)
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -235,7 +235,7 @@ def plan_subtask(env, library: SourceLibrary, config: GenerationConfig, registra
     where = f"{arm}/{spec.name}"
     segments = library.candidates(arm, i)
     t0 = time.perf_counter()
-    now = observe_object(env, spec.object_ref, config.mode, rng, config.rpm_points)
+    now = registrar.observe(env, spec, rng)
     windows = [segment_window(s, state.offsets) for s in segments]
     obj_pose = env.object_pose(spec.object_ref) if spec.selection_strategy == "nearest_object" else None
     cands = []

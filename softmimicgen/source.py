@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from softmimicgen.datasets import DATAGEN_PREFIX, DatasetError, check_dataset, read_frames, read_sidecar, write_sidecar
+from softmimicgen.registration.strategies import SourceState
 from softmimicgen.sim.spec import SubtaskSpec, TaskSpec
 
 
@@ -60,7 +61,14 @@ class SourceSegment:
         return self.episode.nodes[self.spec.object_ref][self.start if start is None else start]
 
     def start_object_pose(self, start: int | None = None) -> np.ndarray:
+        """Object frame (4,4, world) at the segment start (the rigid registration source)."""
         return self.episode.object_poses[self.spec.object_ref][self.start if start is None else start]
+
+    def start_state(self, start: int | None = None) -> SourceState:
+        """The object at frame ``start`` (default: the unshifted start) as a registration source."""
+        frame = self.start if start is None else int(start)
+        return SourceState(self.episode_index, self.spec.object_ref, frame, self.start_nodes(frame),
+                           self.start_object_pose(frame))
 
     def window(self, start: int, end: int) -> tuple[np.ndarray, np.ndarray]:
         """Target poses (K,4,4) and gripper commands (K,) for frames ``[start, end)`` of this arm."""
