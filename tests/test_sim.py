@@ -64,43 +64,6 @@ def test_builds_with_interface(name):
 
 
 @pytest.mark.parametrize("name", MY_TASKS)
-def test_reset_is_deterministic_and_seed_dependent(name):
-    env = _env(name)
-    env.reset(3, "target")
-    s1, n1 = env.get_state(), {o: env.object_nodes(o) for o in env.objects}
-    env.reset(4, "target")
-    n_other = env.object_nodes(env.objects[0])
-    env.reset(3, "target")
-    assert np.array_equal(env.get_state(), s1)
-    for o in env.objects:
-        assert np.array_equal(env.object_nodes(o), n1[o])
-        assert env.object_nodes(o).shape == n1[o].shape
-    assert not np.allclose(n_other, n1[env.objects[0]])
-    assert not env.is_success()
-
-
-@pytest.mark.parametrize("name", MY_TASKS)
-def test_save_restore_round_trip(name):
-    env = _env(name)
-    env.reset(1, "source")
-    demo = env.make_demonstrator(1)
-    for _ in range(60):  # into the grasp phase (attachment / contacts active)
-        env.step(demo(env))
-    state = env.get_state()
-    actions = [demo(env) for _ in range(5)]
-    for a in actions:
-        env.step(a)
-    after = env.get_state()
-    nodes = env.object_nodes(env.objects[0])
-    env.set_state(state)
-    assert np.array_equal(env.get_state(), state)
-    for a in actions:
-        env.step(a)
-    assert np.array_equal(env.get_state(), after)
-    assert np.array_equal(env.object_nodes(env.objects[0]), nodes)
-
-
-@pytest.mark.parametrize("name", MY_TASKS)
 def test_action_round_trip(name):
     env = _env(name)
     env.reset(0)

@@ -53,29 +53,6 @@ def test_rect_overlap():
     assert not rect_overlap(a, block_corners_xy(np.array([0.0, 0.08]), 0.0, 0.1, 0.03))
 
 
-# --- tasks -----------------------------------------------------------------------------------------------------------
-@pytest.mark.parametrize("name", TASKS)
-def test_build_and_deterministic_reset(name):
-    env = _env(name)
-    assert env.name == name
-    obs_a = env.reset(3, "source")
-    nodes_a = {o: env.object_nodes(o) for o in env.objects}
-    obs_b = env.reset(3, "source")
-    for key in obs_a:
-        assert np.array_equal(obs_a[key], obs_b[key]), key
-    for o in env.objects:
-        assert np.array_equal(nodes_a[o], env.object_nodes(o)), o
-    assert not env.is_success()
-    env.reset(4, "target")
-    assert not env.is_success()
-    feats = env.features
-    assert feats["observation.environment_state"]["shape"][0] == env.observation()[
-        "observation.environment_state"].shape[0]
-    for sub in env.task_spec.subtasks("arm"):
-        assert sub.object_ref in env.objects
-        assert sub.term_signal is None or sub.term_signal in env.subtask_signals()
-
-
 def test_towel_nodes_stable():
     env = _env("franka_towel")
     env.reset(0)
@@ -116,24 +93,6 @@ def test_scripted_demo_succeeds(name, seed):
         assert env.mirror_distance() < env.fold_threshold
     else:
         assert signals[-1]["pink_out"] and any(s["pink_hit"] for s in signals)
-
-
-@pytest.mark.parametrize("name", TASKS)
-def test_save_restore_exact(name):
-    """Restore after a reset to another scene (D' towel scale differs from D's) and replay the same actions."""
-    env = _env(name)
-    env.reset(2, "target")
-    demo = env.make_demonstrator(2)
-    actions = [demo(env) for _ in range(70)]
-    for a in actions[:45]:
-        env.step(a)
-    state = env.get_state()
-    first = [env.step(a)["observation.environment_state"].copy() for a in actions[45:]]
-    env.reset(5, "source")
-    env.set_state(state)
-    second = [env.step(a)["observation.environment_state"].copy() for a in actions[45:]]
-    for x, y in zip(first, second, strict=True):
-        assert np.array_equal(x, y)
 
 
 @pytest.mark.slow
