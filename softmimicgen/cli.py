@@ -1,7 +1,14 @@
 """``softmimicgen`` command line: demo, record-source, annotate, generate, render, info, push, registration-demo.
 
-Every command accepts ``--flag=value``. ``generate`` also reads ``--config=FILE.yaml`` (keys = flag names without the
-dashes); flags on the command line win. Errors on bad input are one line on stderr and exit code 2.
+Every command accepts ``--flag=value``. ``generate`` is parsed with draccus from
+:class:`softmimicgen.config.GenerateConfig`: every field is a flag (nested ones dotted:
+``--registration.tps.bend_coef=1e-4``), ``--config=NAME_OR_FILE.yaml`` reads the same keys from a shipped preset or a
+YAML file, and flags on the command line win.
+
+Exit status: 0 done (``generate``: all ``--num_demos`` made, or already complete); 2 bad input, one line on stderr,
+nothing written; 1 a failure after the start (disk full, nothing succeeded), one line on stderr; 3 ``generate``
+stopped by its budget (``--max_attempts`` or ``--time_limit_s``) with fewer demos than asked, the dataset holds those
+made; 130 interrupted (rerun the same command to resume).
 """
 
 from __future__ import annotations
@@ -12,7 +19,6 @@ import logging
 import os
 import sys
 from pathlib import Path
-from typing import Any
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -28,20 +34,22 @@ def _bool(text: str) -> bool:
     raise argparse.ArgumentTypeError(f"expected true/false, got {text!r}")
 
 
-def _task_kwargs(text: str | None) -> dict[str, Any]:
-    if not text:
-        return {}
-    try:
-        value = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise argparse.ArgumentTypeError(f"--task_kwargs must be a JSON object, got {text!r}") from e
-    if not isinstance(value, dict):
-        raise argparse.ArgumentTypeError(f"--task_kwargs must be a JSON object, got {text!r}")
-    return value
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_BUDGET, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+
+
+class UsageError(ValueError):
+    """Bad command-line input (one line, exit status 2)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (no usage block): ``softmimicgen <command>: error: ...``, exit status 2."""
+
+    def error(self, message: str):  # type: ignore[override]
+        raise UsageError(f"{self.prog}: {message}")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="softmimicgen", description=__doc__.splitlines()[0])
+    p = _Parser(prog="softmimicgen", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
 
     d = sub.add_parser("demo", help="the main job: record a rope demo, generate a small dataset, show the result")
@@ -67,32 +75,8 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--boundaries", required=True, help="EPISODE:B1,B2;... e.g. 0:40,90;1:35,80")
     a.add_argument("--arm", default=None, help="arm name (default: the task's only arm)")
 
-    g = sub.add_parser("generate", help="generate demos from a source dataset")
-    g.add_argument("--config", default=None, help="YAML file with any of these flags as keys")
-    g.add_argument("--task", default=None)
-    g.add_argument("--source", default=None)
-    g.add_argument("--output", default=None)
-    g.add_argument("--num_demos", type=int, default=None)
-    g.add_argument("--max_attempts", type=int, default=None)
-    g.add_argument("--workers", type=int, default=None, help="worker processes (default: cores; 0 = inline)")
-    g.add_argument("--mode", default=None, help="soft | soft-rpm | mimicgen")
-    g.add_argument("--seed", type=int, default=None)
-    g.add_argument("--distribution", default=None, help="target (D', default) or source (D)")
-    g.add_argument("--time_limit_s", type=float, default=None)
-    g.add_argument("--shard_size", type=int, default=None)
-    g.add_argument("--cameras", type=_bool, default=None)
-    g.add_argument("--image_size", type=int, default=None)
-    g.add_argument("--selection_strategy", default=None, help="registration_cost | nearest_object | random")
-    g.add_argument("--selection_k", type=int, default=None)
-    g.add_argument("--action_noise", type=float, default=None)
-    g.add_argument("--num_interpolation_steps", type=int, default=None)
-    g.add_argument("--num_fixed_steps", type=int, default=None)
-    g.add_argument("--settle_steps", type=int, default=None)
-    g.add_argument("--grasp_point_warp", type=_bool, default=None)
-    g.add_argument("--task_kwargs", type=_task_kwargs, default=None, help='JSON, e.g. \'{"variant": "half"}\'')
-    g.add_argument("--save_failures", action="store_true", default=None)
-    g.add_argument("--overwrite", action="store_true", default=None)
-    g.add_argument("--keep_work", action="store_true", default=None)
+    sub.add_parser("generate", add_help=False,
+                   help="generate demos from a source dataset (flags: `softmimicgen generate --help`)")
 
     v = sub.add_parser("render", help="render a task's scene to PNG (and its scripted demo to MP4)")
     v.add_argument("--task", required=True)
@@ -118,52 +102,106 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-GENERATE_DEFAULTS: dict[str, Any] = {
-    "task": "franka_rope", "num_demos": 10, "max_attempts": 30, "workers": os.cpu_count() or 1, "mode": "soft",
-    "seed": 0, "distribution": "target", "shard_size": 4, "cameras": True, "image_size": 84, "settle_steps": 10,
-    "save_failures": False, "overwrite": False, "keep_work": False,
-}
-_GEN_FIELDS = ("task", "mode", "seed", "distribution", "cameras", "image_size", "selection_strategy", "selection_k",
-               "action_noise", "num_interpolation_steps", "num_fixed_steps", "settle_steps", "grasp_point_warp",
-               "task_kwargs")
+def _bool_fields(cls: type) -> set[str]:
+    import dataclasses
+
+    return {f.name for f in dataclasses.fields(cls) if f.type in (bool, "bool")}
 
 
-def generate_settings(args: argparse.Namespace) -> dict[str, Any]:
-    """Defaults <- YAML config <- command line."""
-    settings = dict(GENERATE_DEFAULTS)
-    if args.config:
-        import yaml
+def parse_generate(argv: list[str]):
+    """``generate`` flags -> :class:`GenerateConfig` with draccus (defaults <- ``--config`` YAML <- flags).
 
-        path = Path(args.config)
-        if not path.is_file():
-            raise ValueError(f"config file {path} not found")
-        loaded = yaml.safe_load(path.read_text()) or {}
-        unknown = set(loaded) - set(vars(args))
-        if unknown:
-            raise ValueError(f"unknown keys in {path}: {sorted(unknown)}")
-        settings.update(loaded)
-    settings.update({k: v for k, v in vars(args).items() if v is not None and k not in ("command", "config")})
-    for key in ("source", "output"):
-        if not settings.get(key):
-            raise ValueError(f"--{key} is required")
-    return settings
+    A bare boolean flag (``--overwrite``) means ``--overwrite=true``. Any parse or validation failure is one
+    :class:`UsageError` line that names the flag or the file.
+    """
+    import draccus
+    from draccus.utils import DraccusException
+
+    from softmimicgen.config import ConfigError, GenerateConfig, resolve_config_path
+
+    args: list[str] = []
+    config_path: Path | None = None
+    bools = _bool_fields(GenerateConfig)
+    for arg in argv:
+        key, eq, value = arg.partition("=")
+        if key == "--config":
+            if not eq or not value:
+                raise UsageError("generate: --config needs a value: --config=PRESET or --config=FILE.yaml")
+            config_path = resolve_config_path(value)
+        elif key == "--config_path":
+            raise UsageError("generate: use --config=PRESET_OR_FILE")
+        elif not eq and key.startswith("--") and key[2:] in bools:
+            args.append(f"{key}=true")
+        else:
+            args.append(arg)
+    if config_path is not None:
+        _check_yaml(config_path)
+    try:
+        cfg = draccus.parse(GenerateConfig, config_path=config_path, args=args, exit_on_error=False)
+    except (DraccusException, argparse.ArgumentError, TypeError, ValueError) as e:
+        cause = _root_cause(e)
+        if isinstance(cause, ConfigError):
+            raise cause from None
+        where = f" (in {config_path})" if config_path is not None else ""
+        raise UsageError(f"generate: {_one_line(cause)}{where}") from None
+    return cfg, config_path
 
 
-def cmd_generate(args: argparse.Namespace) -> int:
-    from softmimicgen.generator import GenerationConfig
-    from softmimicgen.run import RunConfig, generate
+def _check_yaml(path: Path) -> None:
+    """The ``--config`` file is a YAML mapping (one-line error naming the file otherwise)."""
+    import yaml
+
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (OSError, UnicodeDecodeError) as e:
+        raise UsageError(f"--config {path}: cannot read it ({e})") from None
+    except yaml.YAMLError as e:
+        raise UsageError(f"--config {path}: not valid YAML ({_one_line(e)})") from None
+    if data is not None and not isinstance(data, dict):
+        raise UsageError(f"--config {path}: expected a mapping of flag names to values, got {type(data).__name__}")
+
+
+def _root_cause(e: BaseException) -> BaseException:
+    """The innermost exception (draccus wraps the dataclass's own ConfigError)."""
+    from softmimicgen.config import ConfigError
+
+    while True:
+        if isinstance(e, ConfigError):
+            return e
+        nxt = e.__cause__ or e.__context__
+        if nxt is None:
+            return e
+        e = nxt
+
+
+def _one_line(e: BaseException) -> str:
+    return " ".join(str(e).split()) or type(e).__name__
+
+
+def cmd_generate(argv: list[str]) -> int:
+    from softmimicgen.run import AlreadyComplete, RunConfig, generate
     from softmimicgen.stats import format_summary
 
-    s = generate_settings(args)
-    gen = GenerationConfig(**{k: s[k] for k in _GEN_FIELDS if k in s and s[k] is not None})
-    run = RunConfig(source=s["source"], output=s["output"], generation=gen, num_demos=s["num_demos"],
-                    max_attempts=s["max_attempts"], workers=s["workers"], shard_size=s["shard_size"],
-                    time_limit_s=s.get("time_limit_s"), save_failures=s["save_failures"], overwrite=s["overwrite"],
-                    keep_work=s["keep_work"])
-    stats = generate(run)
+    cfg, config_path = parse_generate(argv)
+    run = RunConfig(source=cfg.source, output=cfg.output, generation=cfg.generation(), num_demos=cfg.num_demos,
+                    max_attempts=cfg.max_attempts, workers=cfg.resolved_workers(), shard_size=cfg.shard_size,
+                    time_limit_s=cfg.time_limit_s, save_failures=cfg.save_failures, overwrite=cfg.overwrite,
+                    keep_work=cfg.keep_work, inputs=(str(config_path),) if config_path else ())
+    try:
+        stats = generate(run)
+    except AlreadyComplete as done:
+        stats = done.stats
+        print(f"{run.output} is already complete for this command: {stats['num_success']} demos; nothing to do")
+        return EXIT_OK if stats.get("complete") else EXIT_BUDGET
     print(format_summary(stats))
     print(f"dataset: {run.output}  (stats: {run.output}/stats.json, picture: {run.output}/stats.png)")
-    return 0
+    if stats.get("complete"):
+        return EXIT_OK
+    why = {"time_limit": f"--time_limit_s={run.time_limit_s} reached"}.get(
+        stats.get("stop_reason", ""), f"--max_attempts={run.max_attempts} used up")
+    print(f"budget exhausted: made {stats['num_success']} of {run.num_demos} demos ({why}); {run.output} holds "
+          "those", file=sys.stderr)
+    return EXIT_BUDGET
 
 
 def cmd_record(args: argparse.Namespace) -> int:
@@ -190,9 +228,15 @@ def cmd_annotate(args: argparse.Namespace) -> int:
 
 
 def cmd_render(args: argparse.Namespace) -> int:
+    from softmimicgen.datasets import check_output_location
+    from softmimicgen.sim.registry import task_class
     from softmimicgen.sim.render_tools import render_demo_video, render_task_image
 
     out = Path(args.output)
+    task_class(args.task)  # unknown task: one line before anything is written
+    check_output_location(out, kind="file")
+    if args.video:
+        check_output_location(out.with_suffix(".mp4"), kind="file")
     out.parent.mkdir(parents=True, exist_ok=True)
     render_task_image(args.task, out, seed=args.seed)
     print(f"wrote {out}")
@@ -223,7 +267,10 @@ def cmd_info(args: argparse.Namespace) -> int:
     if stats.is_file():
         from softmimicgen.stats import format_summary
 
-        print(format_summary(json.loads(stats.read_text())))
+        try:
+            print(format_summary(json.loads(stats.read_text())))
+        except (ValueError, KeyError, TypeError) as e:
+            raise UsageError(f"{stats} is corrupt ({_one_line(e)})") from None
     return 0
 
 
@@ -256,12 +303,14 @@ def cmd_demo(args: argparse.Namespace) -> int:
     """Record one source demo, generate a small dataset with the workers, print the summary, write pictures."""
     import shutil
 
-    from softmimicgen.generator import GenerationConfig
+    from softmimicgen.config import GenerationConfig
+    from softmimicgen.datasets import check_output_location
     from softmimicgen.recording import record_source
     from softmimicgen.run import RunConfig, generate
     from softmimicgen.stats import format_summary
 
     out = Path(args.output)
+    check_output_location(out)
     out.mkdir(parents=True, exist_ok=True)
     source = out / "source"
     if not source.exists():
@@ -310,19 +359,43 @@ COMMANDS = {
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one command; returns the exit status (see the module docstring). Errors are one line on stderr."""
     import signal
 
+    from softmimicgen.datasets import DatasetError
+    from softmimicgen.run import GenerationError
+
     signal.signal(signal.SIGINT, signal.default_int_handler)  # Ctrl-C works even if started with SIGINT ignored
-    args = build_parser().parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    _quiet_libraries()
     try:
+        if argv[:1] == ["generate"]:
+            return cmd_generate(argv[1:])
+        args = build_parser().parse_args(argv)
         return COMMANDS[args.command](args)
     except KeyboardInterrupt:
         print("\ninterrupted: finished shards are kept; rerun the same command to resume", file=sys.stderr)
-        return 130
-    except (ValueError, FileNotFoundError, RuntimeError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        return EXIT_INTERRUPTED
+    except GenerationError as e:
+        print(f"error: {_one_line(e)}", file=sys.stderr)
+        return EXIT_FAILED
+    except (UsageError, DatasetError, ValueError, FileNotFoundError) as e:
+        print(f"error: {_one_line(e)}", file=sys.stderr)
+        return EXIT_USAGE
+    except (RuntimeError, OSError) as e:
+        from softmimicgen.run import _os_error
+
+        print(f"error: {_os_error(e) if isinstance(e, OSError) else _one_line(e)}", file=sys.stderr)
+        return EXIT_FAILED
+
+
+def _quiet_libraries() -> None:
+    """A successful run prints a progress bar and a summary: silence libraries' informational noise."""
+    import warnings
+
+    warnings.filterwarnings("ignore", message=".*torchcodec.*")
+    logging.getLogger("torchcodec").setLevel(logging.ERROR)
 
 
 if __name__ == "__main__":

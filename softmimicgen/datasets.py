@@ -22,12 +22,14 @@ Datagen features (read by the generator, ignored by policies because they are no
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import logging
 import os
 import shutil
 import warnings
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -47,6 +49,86 @@ VIDEO_BACKEND = "pyav"  # torchcodec needs system FFmpeg libraries that most CPU
 
 class DatasetError(ValueError):
     """A dataset on disk is missing, incomplete, corrupt, or not what was asked for (one-line message)."""
+
+
+@contextlib.contextmanager
+def quiet_lerobot() -> Iterator[None]:
+    """Run LeRobot's dataset tools without their progress bars and import notes on stderr.
+
+    ``aggregate_datasets`` / ``delete_episodes`` / ``remove_feature`` print a tqdm bar per step, and the first
+    ``LeRobotDataset`` load logs a multi-page torchcodec traceback when system FFmpeg is missing (we decode with pyav
+    anyway). A successful run shows our progress bar and summary only; errors still propagate as exceptions.
+    """
+    noisy = [logging.getLogger(name) for name in ("lerobot.utils.import_utils", "torchcodec")]
+    levels = [lg.level for lg in noisy]
+    for lg in noisy:
+        lg.setLevel(logging.ERROR)
+    try:
+        with contextlib.redirect_stderr(io.StringIO()), warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            yield
+    finally:
+        for lg, level in zip(noisy, levels, strict=True):
+            lg.setLevel(level)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# protection: a command never deletes or writes into one of its own inputs
+# ----------------------------------------------------------------------------------------------------------------
+def _real(path: str | Path) -> Path:
+    """Absolute path with every symbolic link resolved (also for a path that does not exist yet)."""
+    return Path(os.path.realpath(os.path.abspath(os.fspath(path))))
+
+
+def check_no_overlap(inputs: dict[str, str | Path | None], outputs: dict[str, str | Path | None]) -> None:
+    """Refuse (one-line :class:`DatasetError`) when any output is, contains, or lies inside any input.
+
+    ``inputs`` / ``outputs`` map a name for the message (``"--source"``) to a path; ``None`` entries are skipped.
+    Paths are compared after resolving symbolic links, so a link to the input is the input. Called before anything is
+    created or deleted, so ``--overwrite`` can never remove a command's own input.
+    """
+    for in_name, in_path in inputs.items():
+        if in_path is None:
+            continue
+        src = _real(in_path)
+        for out_name, out_path in outputs.items():
+            if out_path is None:
+                continue
+            dst = _real(out_path)
+            if dst == src:
+                how = "is"
+            elif dst.is_relative_to(src):
+                how = "lies inside"
+            elif src.is_relative_to(dst):
+                how = "contains"
+            else:
+                continue
+            raise DatasetError(f"{out_name} {out_path} {how} {in_name} {in_path}: a command never writes into or "
+                               f"deletes its own input; choose another {out_name.split()[0]}")
+
+
+def check_output_location(root: str | Path, flag: str = "--output", kind: str = "directory") -> None:
+    """Refuse (one-line :class:`DatasetError`) an output that is a file, a symbolic link, under a file, or in a
+    directory this process cannot write; creates nothing (a write probe is removed at once)."""
+    root = Path(root)
+    if root.is_symlink():
+        raise DatasetError(f"{flag} {root} is a symbolic link; give the real path (links are never deleted or "
+                           "replaced)")
+    if kind == "directory" and root.exists() and not root.is_dir():
+        raise DatasetError(f"{flag} {root} is a file, not a directory")
+    if kind == "file" and root.is_dir():
+        raise DatasetError(f"{flag} {root} is a directory, not a file")
+    parent = _real(root).parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise DatasetError(f"{flag} {root} lies under {parent}, which is a file")
+    import tempfile
+
+    try:
+        Path(tempfile.mkdtemp(prefix=".softmimicgen-probe-", dir=parent)).rmdir()
+    except OSError as e:
+        raise DatasetError(f"{flag} {root}: cannot write in {parent} ({e.strerror or e})") from e
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -126,6 +208,7 @@ def partial_path(root: Path) -> Path:
 def prepare_output(root: Path, overwrite: bool) -> None:
     """Refuse (one-line error) or clear an existing output; always remove a stale ``.partial``."""
     root = Path(root)
+    check_output_location(root)
     if root.exists():
         if not overwrite:
             raise DatasetError(f"output {root} already exists (pass --overwrite to replace it)")
@@ -330,10 +413,20 @@ def _check_files(root: Path) -> dict[str, Any]:
 
 
 def read_sidecar(root: str | Path) -> dict[str, Any]:
-    path = Path(root) / "meta" / SIDECAR
+    """The dataset's ``meta/softmimicgen.json`` (one-line :class:`DatasetError` if missing or not a JSON object)."""
+    root = Path(root)
+    if not root.exists():
+        raise DatasetError(f"no dataset at {root}")
+    path = root / "meta" / SIDECAR
     if not path.is_file():
         raise DatasetError(f"{root} has no meta/{SIDECAR}: not recorded by softmimicgen (record-source writes it)")
-    return json.loads(path.read_text())
+    try:
+        value = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise DatasetError(f"{path} is corrupt: not valid JSON ({e})") from e
+    if not isinstance(value, dict):
+        raise DatasetError(f"{path} is corrupt: expected a JSON object, got {type(value).__name__}")
+    return value
 
 
 def write_sidecar(root: str | Path, sidecar: dict[str, Any]) -> None:
@@ -355,9 +448,15 @@ def read_frames(root: str | Path, columns: Sequence[str] | None = None) -> dict[
         col = table.column(name)
         if pa.types.is_list(col.type) or pa.types.is_fixed_size_list(col.type):
             out[name] = np.asarray(col.combine_chunks().flatten().to_numpy(zero_copy_only=False)).reshape(len(col), -1)
-        else:
+        elif name in _INDEX_COLUMNS:
             out[name] = col.to_numpy()
+        else:  # a (1,)-shaped feature is stored as a scalar column: keep it (frames, 1) like wider ones
+            out[name] = col.to_numpy().reshape(len(col), 1)
     return out
+
+
+#: LeRobot's per-frame bookkeeping columns (1-D arrays in :func:`read_frames`); every other feature comes back 2-D
+_INDEX_COLUMNS = ("timestamp", "frame_index", "episode_index", "index", "task_index")
 
 
 def read_provenance(path: str | Path) -> list[dict[str, Any]]:
@@ -370,7 +469,10 @@ def read_provenance(path: str | Path) -> list[dict[str, Any]]:
     prov_path = root / "meta" / PROVENANCE
     if not prov_path.is_file():
         raise DatasetError(f"{root} has no meta/{PROVENANCE}")
-    rows = [json.loads(line) for line in prov_path.read_text().splitlines() if line.strip()]
+    try:
+        rows = [json.loads(line) for line in prov_path.read_text().splitlines() if line.strip()]
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise DatasetError(f"{prov_path} is corrupt: not valid JSON lines ({e})") from e
     return sorted(rows, key=lambda r: r["episode_index"])
 
 
@@ -395,17 +497,22 @@ def merge_datasets(shards: Sequence[Path], output: Path, sidecar: dict[str, Any]
         shutil.rmtree(partial)
     repo_id = repo_id or f"local/{output.name}"
     shard_ids = [f"local/{Path(s).name}" for s in shards]
-    aggregate_datasets(shard_ids, repo_id, roots=[Path(s) for s in shards], aggr_root=partial)
-    rows: list[dict[str, Any]] = []
-    for shard in shards:
-        for row in read_provenance(shard):
-            rows.append({**row, "episode_index": len(rows)})
-    (partial / "meta").mkdir(parents=True, exist_ok=True)
-    _write_jsonl(partial / "meta" / PROVENANCE, rows)
-    write_json_atomic(partial / "meta" / SIDECAR, {**sidecar, "num_episodes": len(rows)})
-    _check_files(partial)  # the merged files are complete and consistent
-    if before_rename is not None:
-        before_rename(partial)
+    try:
+        with quiet_lerobot():
+            aggregate_datasets(shard_ids, repo_id, roots=[Path(s) for s in shards], aggr_root=partial)
+        rows: list[dict[str, Any]] = []
+        for shard in shards:
+            for row in read_provenance(shard):
+                rows.append({**row, "episode_index": len(rows)})
+        (partial / "meta").mkdir(parents=True, exist_ok=True)
+        _write_jsonl(partial / "meta" / PROVENANCE, rows)
+        write_json_atomic(partial / "meta" / SIDECAR, {**sidecar, "num_episodes": len(rows)})
+        _check_files(partial)  # the merged files are complete and consistent
+        if before_rename is not None:
+            before_rename(partial)
+    except BaseException:
+        shutil.rmtree(partial, ignore_errors=True)  # a failed merge (e.g. a full disk) leaves nothing behind
+        raise
     os.replace(partial, output)
     return output
 
@@ -415,11 +522,12 @@ def keep_first_episodes(shard: Path, keep: int, output: Path) -> Path:
     from lerobot.datasets.dataset_tools import delete_episodes
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    ds = LeRobotDataset(f"local/{shard.name}", root=shard, video_backend=VIDEO_BACKEND)
-    drop = list(range(keep, ds.meta.total_episodes))
     if output.exists():
         shutil.rmtree(output)
-    delete_episodes(ds, drop, output_dir=output, repo_id=f"local/{output.name}")
+    with quiet_lerobot():
+        ds = LeRobotDataset(f"local/{shard.name}", root=shard, video_backend=VIDEO_BACKEND)
+        drop = list(range(keep, ds.meta.total_episodes))
+        delete_episodes(ds, drop, output_dir=output, repo_id=f"local/{output.name}")
     rows = read_provenance(shard)[:keep]
     shutil.copy(shard / "meta" / SIDECAR, output / "meta" / SIDECAR)
     _write_jsonl(output / "meta" / PROVENANCE, rows)
@@ -445,18 +553,25 @@ def strip_datagen(root: str | Path, output: str | Path, overwrite: bool = False)
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     root, output = Path(root), Path(output)
+    check_no_overlap({"--dataset": root}, {"--output": output, "--output's .partial": partial_path(output)})
     check_dataset(root)
     prepare_output(output, overwrite)
-    ds = LeRobotDataset(f"local/{root.name}", root=root, video_backend=VIDEO_BACKEND)
+    with quiet_lerobot():
+        ds = LeRobotDataset(f"local/{root.name}", root=root, video_backend=VIDEO_BACKEND)
     drop = [k for k in ds.meta.features if k.startswith(DATAGEN_PREFIX)]
     if not drop:
         raise DatasetError(f"{root} has no datagen features to strip")
     partial = partial_path(output)
-    remove_feature(ds, drop, output_dir=partial, repo_id=f"local/{output.name}")
-    for name in (SIDECAR, PROVENANCE):
-        if (root / "meta" / name).is_file():
-            shutil.copy(root / "meta" / name, partial / "meta" / name)
-    if (root / "stats.json").is_file():
-        shutil.copy(root / "stats.json", partial / "stats.json")
+    try:
+        with quiet_lerobot():
+            remove_feature(ds, drop, output_dir=partial, repo_id=f"local/{output.name}")
+        for name in (SIDECAR, PROVENANCE):
+            if (root / "meta" / name).is_file():
+                shutil.copy(root / "meta" / name, partial / "meta" / name)
+        if (root / "stats.json").is_file():
+            shutil.copy(root / "stats.json", partial / "stats.json")
+    except BaseException:
+        shutil.rmtree(partial, ignore_errors=True)  # nothing that looks complete (or half-written) stays
+        raise
     os.replace(partial, output)
     return output

@@ -23,7 +23,7 @@ class Executor(Protocol):
 
     def submit(self, fn: Callable[..., Any], *args: Any) -> Future: ...
 
-    def shutdown(self, cancel: bool = False) -> None: ...
+    def shutdown(self, cancel: bool = False, drop_queued: bool = False) -> None: ...
 
 
 class InlineExecutor:
@@ -41,7 +41,7 @@ class InlineExecutor:
             fut.set_exception(e)
         return fut
 
-    def shutdown(self, cancel: bool = False) -> None:
+    def shutdown(self, cancel: bool = False, drop_queued: bool = False) -> None:
         pass
 
 
@@ -82,11 +82,19 @@ class LocalProcessExecutor:
     def submit(self, fn: Callable[..., Any], *args: Any) -> Future:
         return self._pool.submit(fn, *args)
 
-    def shutdown(self, cancel: bool = False) -> None:
+    def shutdown(self, cancel: bool = False, drop_queued: bool = False) -> None:
+        """Stop the pool. ``cancel`` drops queued jobs and terminates running ones (Ctrl-C: their shards stay
+        unfinished); ``drop_queued`` drops queued jobs and waits for running ones (ask them to stop first).
+
+        Always waits for the processes to exit, so the pool's queues are released here, not at interpreter exit.
+        """
+        procs = list((getattr(self._pool, "_processes", None) or {}).values())
         if cancel:
-            for proc in list(getattr(self._pool, "_processes", {}).values()):
+            for proc in procs:
                 proc.terminate()
-        self._pool.shutdown(wait=not cancel, cancel_futures=cancel)
+        self._pool.shutdown(wait=True, cancel_futures=cancel or drop_queued)
+        for proc in procs:
+            proc.join(timeout=5)
 
 
 def make_executor(workers: int) -> Executor:

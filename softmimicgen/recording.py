@@ -53,11 +53,17 @@ def record_source(
     Scene seeds are ``seed, seed + 1, ...``; a demonstration that fails its task is skipped (and reported), up to
     ``max_tries_factor * num_demos`` tries. Writes a LeRobotDataset with datagen features at ``output``.
     """
+    from softmimicgen.datasets import DatasetError, check_output_location
     from softmimicgen.sim.registry import make_task
 
-    if num_demos < 1:
-        raise ValueError(f"--num_demos must be >= 1, got {num_demos}")
+    if isinstance(num_demos, bool) or not isinstance(num_demos, int) or num_demos < 1:
+        raise ValueError(f"--num_demos must be an integer >= 1, got {num_demos!r}")
+    if isinstance(image_size, bool) or not isinstance(image_size, int) or image_size < 1:
+        raise ValueError(f"--image_size must be an integer >= 1 (pixels), got {image_size!r}")
     output = Path(output)
+    check_output_location(output)
+    if output.exists() and not overwrite:  # before building the task: refusals are instant
+        raise DatasetError(f"output {output} already exists (pass --overwrite to replace it)")
     env = make_task(task, **camera_kwargs(cameras, image_size))
     t0 = time.perf_counter()
     seeds: list[int] = []

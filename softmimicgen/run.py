@@ -15,42 +15,64 @@ is discarded on restart and regenerated from its seeds. ``<output>`` appears (by
 
 from __future__ import annotations
 
+import errno
+import inspect
 import json
 import math
 import os
 import queue
 import shutil
+import sys
 import time
 from concurrent.futures import FIRST_COMPLETED, Future, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from tqdm import tqdm
 
 from softmimicgen import __version__
+from softmimicgen.config import ConfigError, GenerationConfig
 from softmimicgen.datasets import (
     DatasetError,
     DatasetWriter,
+    check_dataset,
+    check_no_overlap,
+    check_output_location,
     dataset_features,
     env_sidecar,
     keep_first_episodes,
     merge_datasets,
     partial_path,
+    read_sidecar,
     write_json_atomic,
 )
 from softmimicgen.executors import make_executor
-from softmimicgen.generator import GenerationConfig, Registrar, run_attempt
+from softmimicgen.generator import Registrar, run_attempt
 from softmimicgen.stats import compute_stats, format_summary, plot_stats
 
 
 class GenerationError(RuntimeError):
-    """A run could not produce a dataset (one-line message)."""
+    """A run started but could not produce a dataset (one-line message; the CLI exits with status 1)."""
+
+
+class AlreadyComplete(Exception):
+    """The output already holds the dataset this exact command makes; ``stats`` are its statistics."""
+
+    def __init__(self, output: Path, stats: dict[str, Any]) -> None:
+        super().__init__(f"{output} is already complete")
+        self.output = output
+        self.stats = stats
 
 
 @dataclass
 class RunConfig:
-    """A generation run. ``workers=0`` runs attempts in this process."""
+    """A generation run. ``workers=0`` runs attempts in this process.
+
+    ``inputs`` are further paths the run reads (e.g. its ``--config`` file): like ``source``, nothing the run writes
+    or deletes may be, contain or lie inside one of them.
+    """
 
     source: str
     output: str
@@ -64,18 +86,26 @@ class RunConfig:
     overwrite: bool = False
     show_progress: bool = True
     keep_work: bool = False
+    inputs: tuple[str, ...] = ()
 
     def validate(self) -> None:
-        if self.num_demos < 1:
-            raise ValueError(f"--num_demos must be >= 1, got {self.num_demos}")
-        if self.max_attempts < 1:
-            raise ValueError(f"--max_attempts must be >= 1, got {self.max_attempts}")
-        if self.workers < 0:
-            raise ValueError(f"--workers must be >= 0, got {self.workers}")
-        if self.shard_size < 1:
-            raise ValueError(f"--shard_size must be >= 1, got {self.shard_size}")
-        if self.time_limit_s is not None and self.time_limit_s <= 0:
+        for name, low in (("num_demos", 1), ("max_attempts", 1), ("workers", 0), ("shard_size", 1)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise ValueError(f"--{name} must be an integer >= {low}, got {value!r}")
+        if self.time_limit_s is not None and not (math.isfinite(self.time_limit_s) and self.time_limit_s > 0):
             raise ValueError(f"--time_limit_s must be > 0, got {self.time_limit_s}")
+
+    @property
+    def num_shards(self) -> int:
+        return math.ceil(self.max_attempts / self.shard_size)
+
+    def outputs(self) -> dict[str, Path]:
+        """Every path this run may create, write or delete, named for messages."""
+        out = Path(self.output)
+        fail = failures_dir(out)
+        return {"--output": out, "--output's work directory": work_dir(out), "--output's .partial": partial_path(out),
+                "--output's failures dataset": fail, "--output's failures .partial": partial_path(fail)}
 
 
 @dataclass(frozen=True)
@@ -116,8 +146,16 @@ def shard_name(index: int) -> str:
     return f"shard-{index:06d}"
 
 
-def run_shard(job: ShardJob, progress=None) -> dict[str, Any]:
-    """Run a shard's attempts; write its successes (and failures) as datasets, then its record file."""
+class ShardCancelled(Exception):  # noqa: N818 - an outcome
+    """The coordinator no longer needs this shard (enough successes): it stops after the current attempt."""
+
+
+def run_shard(job: ShardJob, progress=None, stop=None) -> dict[str, Any]:
+    """Run a shard's attempts; write its successes (and failures) as datasets, then its record file.
+
+    ``stop`` (an event) set by the coordinator makes the shard end after its current attempt, unfinished: nothing of
+    it stays on disk and the worker process exits normally (terminating it would leak its semaphores).
+    """
     from softmimicgen.recording import task_description
 
     env, library, registrar = _worker_context(job)
@@ -132,6 +170,8 @@ def run_shard(job: ShardJob, progress=None) -> dict[str, Any]:
     records = []
     try:
         for a in range(job.first_attempt, job.last_attempt):
+            if stop is not None and stop.is_set():
+                raise ShardCancelled(job.index)
             res = run_attempt(env, library, job.generation, a, registrar, record=True)
             prov = res.provenance(job.generation, __version__)
             if res.success:
@@ -162,29 +202,77 @@ def work_dir(output: Path) -> Path:
     return output.with_name(output.name + ".work")
 
 
+def failures_dir(output: Path) -> Path:
+    return output.with_name(output.name + "_failures")
+
+
 def _run_identity(run: RunConfig) -> dict[str, Any]:
     return {"generation": run.generation.to_dict(), "config_hash": run.generation.hash(),
             "source": str(Path(run.source).resolve()), "shard_size": run.shard_size, "version": __version__}
 
 
+def _command_identity(run: RunConfig) -> dict[str, Any]:
+    """What makes two ``generate`` commands produce the same dataset (stored in the output's sidecar)."""
+    return {"config_hash": run.generation.hash(), "source": str(Path(run.source).resolve()),
+            "shard_size": run.shard_size, "num_demos": run.num_demos, "max_attempts": run.max_attempts}
+
+
+def _completed_stats(run: RunConfig) -> dict[str, Any] | None:
+    """The stats of ``run.output`` if it is a complete dataset made by this same command, else None."""
+    output = Path(run.output)
+    try:
+        check_dataset(output)
+        sidecar = read_sidecar(output)
+        stats = json.loads((output / "stats.json").read_text())
+    except (DatasetError, OSError, ValueError):
+        return None
+    return stats if sidecar.get("command") == _command_identity(run) else None
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path)
+    elif path.exists() or path.is_symlink():
+        path.unlink()
+
+
 def prepare_work(run: RunConfig):
-    """Create or resume the work directory under an exclusive lock; returns it, its complete shards and the lock."""
+    """Create or resume the work directory under an exclusive lock; returns it, its complete shards and the lock.
+
+    The lock is taken before anything is deleted (``--overwrite`` included), so a live run's files are never
+    touched; refusals leave the file system as they found it.
+    """
     output = Path(run.output)
     work = work_dir(output)
-    if output.exists():
-        if not run.overwrite:
-            raise DatasetError(f"output {output} already exists (pass --overwrite to replace it)")
-        shutil.rmtree(output)
-    if run.overwrite and work.exists():
-        shutil.rmtree(work)
-    ident = _run_identity(run)
-    if work.exists():
-        old = json.loads((work / "run.json").read_text()) if (work / "run.json").is_file() else {}
-        if {k: old.get(k) for k in ident if k != "version"} != {k: v for k, v in ident.items() if k != "version"}:
-            raise DatasetError(f"{work} holds an unfinished run with different settings; rerun that command to "
-                               "resume it, or pass --overwrite to start over")
-    (work / "shards").mkdir(parents=True, exist_ok=True)
+    created = not work.exists()
     lock = _lock_work(work)
+    try:
+        if output.exists() and not run.overwrite:
+            stats = _completed_stats(run)
+            if stats is not None:
+                raise AlreadyComplete(output, stats)
+            raise DatasetError(f"output {output} already exists (pass --overwrite to replace it)")
+        ident = _run_identity(run)
+        if run.overwrite:
+            for path in (output, partial_path(output), failures_dir(output), partial_path(failures_dir(output))):
+                _remove(path)
+            for child in work.iterdir():
+                if child.name != LOCK_NAME:
+                    _remove(child)
+        elif not created:
+            try:
+                old = json.loads((work / "run.json").read_text()) if (work / "run.json").is_file() else {}
+            except (json.JSONDecodeError, UnicodeDecodeError):
+                old = {}
+            if {k: old.get(k) for k in ident if k != "version"} != {k: v for k, v in ident.items() if k != "version"}:
+                raise DatasetError(f"{work} holds an unfinished run with different settings (no run is live on it); "
+                                   "rerun that command to resume it, or pass --overwrite to discard it")
+    except BaseException as e:
+        if created or isinstance(e, AlreadyComplete):  # nothing of ours to keep / the leftover of a finished run
+            shutil.rmtree(work, ignore_errors=True)
+        lock.close()
+        raise
+    (work / "shards").mkdir(parents=True, exist_ok=True)
     write_json_atomic(work / "run.json", ident)
     done: dict[int, dict[str, Any]] = {}
     for kind in ("shards", "failures"):
@@ -194,7 +282,7 @@ def prepare_work(run: RunConfig):
     for p in sorted((work / "shards").glob("shard-*.json")):
         try:
             rec = json.loads(p.read_text())
-        except json.JSONDecodeError:
+        except (json.JSONDecodeError, UnicodeDecodeError):
             p.unlink()
             continue
         done[rec["index"]] = rec
@@ -222,23 +310,109 @@ def _prefix(done: dict[int, dict[str, Any]], num_shards: int) -> tuple[int, int]
     return k, succ
 
 
-def generate(run: RunConfig) -> dict[str, Any]:
-    """Run (or resume) a generation; returns the stats. Raises GenerationError if nothing succeeded."""
+def check_source_values(library) -> None:
+    """Refuse a source whose datagen columns hold NaN or inf (every attempt would fail as ``sim_error``)."""
+    columns = (("target_poses", "target_pose"), ("eef_poses", "eef_pose"), ("gripper", "gripper_command"),
+               ("nodes", "nodes"), ("object_poses", "object_pose"))
+    for ep in library.episodes:
+        for attr, column in columns:
+            for name, values in getattr(ep, attr).items():
+                if not np.isfinite(values).all():
+                    raise DatasetError(f"--source {library.root}: column datagen.{column}.{name} of episode "
+                                       f"{ep.episode_index} holds NaN or inf values; re-record or repair the source")
+
+
+def check_task_kwargs(task: str, kwargs: dict[str, Any]) -> None:
+    """Refuse ``--task_kwargs`` keys the task's constructor does not take (and those ``generate`` sets itself)."""
+    from softmimicgen.sim.registry import task_class
+
+    own = {"cameras": "--cameras", "image_size": "--image_size"}
+    for key, flag in own.items():
+        if key in kwargs:
+            raise ConfigError(f"--task_kwargs: {key!r} is set by {flag}, not by --task_kwargs")
+    try:
+        params = inspect.signature(task_class(task)).parameters.values()
+    except (TypeError, ValueError):
+        return
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params):
+        return
+    accepted = sorted(p.name for p in params if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)
+                      and p.name not in own and p.name != "self")
+    unknown = sorted(set(kwargs) - set(accepted))
+    if unknown:
+        raise ConfigError(f"--task_kwargs: task {task!r} has no parameter {', '.join(map(repr, unknown))} "
+                          f"(it takes: {', '.join(accepted) or 'none'})")
+
+
+def usable_cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def effective_workers(run: RunConfig, shards_left: int) -> tuple[int, str | None]:
+    """``--workers`` capped at the usable cores and the shards left to run; a note when capped."""
+    if run.workers == 0:
+        return 0, None
+    cores = usable_cores()
+    cap = max(1, min(cores, shards_left))
+    if run.workers <= cap:
+        return run.workers, None
+    return cap, (f"note: --workers={run.workers} capped at {cap} ({cores} usable cores, {shards_left} shards of "
+                 f"{run.shard_size} attempts to run)")
+
+
+def validate_run(run: RunConfig) -> None:
+    """Everything that can be checked before a file is touched or a worker started (one-line errors)."""
     from softmimicgen.sim.registry import make_task
     from softmimicgen.source import load_source
 
     run.validate()
     cfg = run.generation
-    probe = make_task(cfg.task, cameras=(), **cfg.task_kwargs)  # fail fast on bad task / source
-    load_source(run.source, cfg.task, probe.task_spec)
-    probe.close()
+    cfg.validate()
+    outputs = run.outputs()
+    check_no_overlap({"--source": run.source, **{f"input {p}": p for p in run.inputs}}, outputs)
+    for name in ("--output", "--output's work directory"):
+        check_output_location(outputs[name], flag=name)
+    check_task_kwargs(cfg.task, cfg.task_kwargs)
+    try:
+        probe = make_task(cfg.task, cameras=(), **cfg.task_kwargs)
+    except TypeError as e:
+        raise ConfigError(f"--task_kwargs rejected by task {cfg.task!r}: {e}") from e
+    try:
+        library = load_source(run.source, cfg.task, probe.task_spec)
+    finally:
+        probe.close()
+    check_source_values(library)
+
+
+def generate(run: RunConfig) -> dict[str, Any]:
+    """Run (or resume) a generation; returns the stats (``stats["complete"]``: all ``num_demos`` were made).
+
+    Raises ``ValueError`` subclasses for bad input (before anything is written), :class:`AlreadyComplete` when the
+    output already holds this command's dataset, :class:`GenerationError` for a run that started but could not
+    produce a dataset (nothing succeeded, disk full, ...).
+    """
+    validate_run(run)
+    cfg = run.generation
     work, done, lock = prepare_work(run)
-    num_shards = math.ceil(run.max_attempts / run.shard_size)
+    try:
+        return _generate_locked(run, cfg, work, done)
+    finally:
+        lock.close()
+
+
+def _generate_locked(run: RunConfig, cfg: GenerationConfig, work: Path, done: dict[int, dict[str, Any]]):
+    num_shards = run.num_shards
     for index in [i for i, rec in done.items() if len(rec["attempts"]) != _shard_len(run, i)]:
         _discard_shard(work, index, done)  # cut short by an earlier, smaller --max_attempts: redo it whole
-    t0 = time.perf_counter()
-    executor = make_executor(run.workers)
-    progress_q, manager = _progress_queue(run.workers)
+    workers, note = effective_workers(run, max(1, num_shards - len(done)))
+    if note:
+        print(note, file=sys.stderr)
+    clock = _RunClock(work)
+    executor = make_executor(workers)
+    progress_q, stop, manager = _progress_queue(workers)
     pending: dict[Future, int] = {}
     attempts_done = sum(len(r["attempts"]) for r in done.values())
     succ_done = sum(r["num_success"] for r in done.values())
@@ -252,13 +426,13 @@ def generate(run: RunConfig) -> dict[str, Any]:
             k, succ = _prefix(done, num_shards)
             if succ >= run.num_demos or k == num_shards:
                 break
-            timed_out = run.time_limit_s is not None and time.perf_counter() - t0 > run.time_limit_s
+            timed_out = run.time_limit_s is not None and clock.this_run_s() > run.time_limit_s
             while not timed_out and len(pending) < max(executor.workers, 1) and next_shard < num_shards:
                 if next_shard not in done:
                     first = next_shard * run.shard_size
                     job = ShardJob(next_shard, first, min(first + run.shard_size, run.max_attempts), cfg,
                                    str(Path(run.source).resolve()), str(work), run.save_failures)
-                    pending[executor.submit(run_shard, job, progress_q)] = next_shard
+                    pending[executor.submit(run_shard, job, progress_q, stop)] = next_shard
                 next_shard += 1
             if not pending:
                 break
@@ -266,9 +440,14 @@ def generate(run: RunConfig) -> dict[str, Any]:
             new_attempts, new_succ = _drain(progress_q, bar)
             succ_done += new_succ
             for fut in finished:
-                pending.pop(fut)
-                rec = fut.result()
+                index = pending.pop(fut)
+                try:
+                    rec = fut.result()
+                except OSError as e:
+                    raise GenerationError(f"writing shard {index} under {work} failed: {_os_error(e)}; complete "
+                                          "shards are kept: fix that and rerun the same command to resume") from e
                 done[rec["index"]] = rec
+                clock.save()
             if new_attempts:
                 bar.set_postfix(success=succ_done, rate=f"{succ_done / max(bar.n, 1):.0%}")
     except KeyboardInterrupt:
@@ -276,32 +455,98 @@ def generate(run: RunConfig) -> dict[str, Any]:
         raise
     finally:
         bar.close()
-        executor.shutdown(cancel=interrupted or bool(pending))
+        if pending and not interrupted:
+            stop.set()  # enough successes (or a failure): running shards stop after their current attempt
+        executor.shutdown(cancel=interrupted, drop_queued=bool(pending))
         if manager is not None:
             manager.shutdown()
+        clock.save()
     try:
-        return finish(run, work, done, num_shards, time.perf_counter() - t0)
-    finally:
-        lock.close()
+        return finish(run, work, done, num_shards, clock, workers)
+    except OSError as e:
+        for path in (partial_path(Path(run.output)), partial_path(failures_dir(Path(run.output)))):
+            shutil.rmtree(path, ignore_errors=True)
+        raise GenerationError(f"merging the shards into {run.output} failed: {_os_error(e)}; the shards are kept in "
+                              f"{work}: fix that and rerun the same command to finish") from e
+
+
+def _os_error(e: OSError) -> str:
+    if e.errno == errno.ENOSPC:
+        return f"no space left on device ({e.filename or 'while writing'})"
+    return f"{e.strerror or e}{f' ({e.filename})' if e.filename else ''}"
+
+
+class _RunClock:
+    """Wall time of the whole run across interruptions: earlier invocations' time is kept in ``work/clock.json``."""
+
+    def __init__(self, work: Path) -> None:
+        self.path = work / "clock.json"
+        try:
+            saved = json.loads(self.path.read_text())
+        except (OSError, ValueError):
+            saved = {}
+        self.earlier_s = float(saved.get("earlier_s", 0.0))
+        self.invocations = int(saved.get("invocations", 0)) + 1
+        self.t0 = time.perf_counter()
+
+    def this_run_s(self) -> float:
+        return time.perf_counter() - self.t0
+
+    def total_s(self) -> float:
+        return self.earlier_s + self.this_run_s()
+
+    def save(self) -> None:
+        try:
+            write_json_atomic(self.path, {"earlier_s": self.total_s(), "invocations": self.invocations})
+        except OSError:
+            pass  # best effort (a full disk is reported by the shard or merge that hit it)
+
+
+LOCK_NAME = ".lock"
 
 
 def _lock_work(work: Path):
-    """An exclusive lock on the work directory for this run (two runs writing one output would mix shards)."""
+    """An exclusive lock on the work directory for this run (two runs writing one output would mix shards).
+
+    Creates the directory if needed. The lock file holds the owner's pid for the message a second run gets. A lock
+    file deleted by its finishing owner between our open and our lock is detected (inode check) and retried.
+    """
     import fcntl
 
-    handle = open(work / ".lock", "w")  # noqa: SIM115 - held open for the whole run
-    try:
-        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError as e:
-        handle.close()
-        raise DatasetError(f"another generation run is writing {work}; wait for it or stop it first") from e
-    return handle
+    for _ in range(20):
+        work.mkdir(parents=True, exist_ok=True)
+        path = work / LOCK_NAME
+        handle = open(path, "a+")  # noqa: SIM115 - held open for the whole run; "a+" keeps the owner's pid
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError as e:
+            handle.seek(0)
+            pid = handle.read().strip()
+            handle.close()
+            owner = f" (pid {pid})" if pid.isdigit() else ""
+            raise DatasetError(f"a generation run{owner} is live on {work}: wait for it or stop it first "
+                               "(nothing is deleted or written while it runs, --overwrite included)") from e
+        try:
+            same = os.stat(path).st_ino == os.fstat(handle.fileno()).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            handle.seek(0)
+            handle.truncate()
+            handle.write(f"{os.getpid()}\n")
+            handle.flush()
+            return handle
+        handle.close()  # the previous owner removed the directory after we opened the file: start again
+    raise DatasetError(f"could not lock {work}: it keeps being removed by another run")
 
 
 def _progress_queue(workers: int):
-    """A queue the workers report each finished attempt on (a Manager queue crosses spawned processes)."""
+    """A queue the workers report each finished attempt on and a stop event they check between attempts
+    (Manager objects cross spawned processes), and the manager (None inline)."""
     if workers == 0:
-        return queue.SimpleQueue(), None
+        import threading
+
+        return queue.SimpleQueue(), threading.Event(), None
     import multiprocessing as mp
     from multiprocessing.managers import SyncManager
 
@@ -309,7 +554,7 @@ def _progress_queue(workers: int):
 
     manager = SyncManager(ctx=mp.get_context("spawn"))
     manager.start(initializer=watch_parent, initargs=(os.getpid(),))
-    return manager.Queue(), manager
+    return manager.Queue(), manager.Event(), manager
 
 
 def _drain(q, bar) -> tuple[int, int]:
@@ -325,7 +570,8 @@ def _drain(q, bar) -> tuple[int, int]:
         succ += bool(ok)
 
 
-def finish(run: RunConfig, work: Path, done: dict[int, dict[str, Any]], num_shards: int, wall_s: float):
+def finish(run: RunConfig, work: Path, done: dict[int, dict[str, Any]], num_shards: int, clock: _RunClock,
+           workers: int) -> dict[str, Any]:
     """Cut the contiguous prefix of shards at ``num_demos`` successes, merge, write stats and pictures."""
     k, _ = _prefix(done, num_shards)
     records: list[dict[str, Any]] = []
@@ -347,31 +593,31 @@ def finish(run: RunConfig, work: Path, done: dict[int, dict[str, Any]], num_shar
         if need == 0:
             break
     output = Path(run.output)
-    stats = compute_stats(records, wall_s, run.workers, {
+    stats = compute_stats(records, clock.total_s(), workers, {
         "task": run.generation.task, "mode": run.generation.mode, "config_hash": run.generation.hash(),
         "num_demos_requested": run.num_demos, "max_attempts": run.max_attempts,
         "complete": need == 0, "generator_version": __version__,
+        "stop_reason": "complete" if need == 0 else ("time_limit" if k < num_shards else "max_attempts"),
+        "invocations": clock.invocations, "this_invocation_s": clock.this_run_s(),
+        "workers_requested": run.workers,
     })
     if not shards:
         write_json_atomic(work / "stats.json", stats)
         raise GenerationError(f"0 of {len(records)} attempts succeeded ({format_summary(stats).splitlines()[-1]}); "
                               f"stats in {work / 'stats.json'}")
-    sidecar = {**json.loads((shards[0] / "meta" / "softmimicgen.json").read_text()), "kind": "generated"}
+    sidecar = {**read_sidecar(shards[0]), "kind": "generated", "command": _command_identity(run)}
 
     def add_reports(partial: Path) -> None:
         write_json_atomic(partial / "stats.json", stats)
         plot_stats(records, partial / "stats.png", title=f"{run.generation.task} [{run.generation.mode}]")
 
-    merge_datasets(shards, output, sidecar, before_rename=add_reports)
-    if run.save_failures:
+    if run.save_failures:  # before the dataset: once <output> exists, the run is complete
         fails = [work / "failures" / shard_name(i) for i in range(k) if (work / "failures" / shard_name(i)).exists()]
+        fail_out = failures_dir(output)
+        _remove(fail_out)
         if fails:
-            fail_out = output.with_name(output.name + "_failures")
-            if fail_out.exists():
-                shutil.rmtree(fail_out)
             merge_datasets(fails, fail_out, {**sidecar, "kind": "failed_attempts"})
+    merge_datasets(shards, output, sidecar, before_rename=add_reports)
     if not run.keep_work:
         shutil.rmtree(work, ignore_errors=True)
-    if partial_path(output).exists():
-        shutil.rmtree(partial_path(output))
     return stats
