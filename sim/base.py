@@ -140,6 +140,12 @@ class TaskEnv(ABC):
         """Optional: why the current state is a failure (e.g. ``"object_dropped"``), else None."""
         return None
 
+    def command_closure(self, arm: str, command) -> float:
+        """How closed an end-effector command is, 0 (open) .. 1 (closed); the generator's grasp monitor treats
+        >= 0.5 as "closed". ``command`` is a float or a (k,) vector of the arm's declared command width. Default:
+        its first component (a parallel gripper); tasks with hands override."""
+        return float(np.ravel(command)[0])
+
     @abstractmethod
     def make_demonstrator(self, seed: int):
         """A scripted demonstrator for distribution D: ``demo = env.make_demonstrator(seed)`` after ``reset``;
