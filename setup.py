@@ -16,5 +16,6 @@ for name, folder in ROOTS.items():
 setup(
     packages=packages,
     package_dir=ROOTS,
-    package_data={name: ["*.yaml", "*.xml", "assets/*"] for name in packages},
+    # presets/*.yaml: the generate presets (``--config=franka_rope``), shipped so they work from a wheel install
+    package_data={name: ["*.yaml", "*.xml", "assets/*", "presets/*.yaml"] for name in packages},
 )

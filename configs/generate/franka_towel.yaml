@@ -1,11 +1,1 @@
-# softmimicgen generate --config=configs/generate/franka_towel.yaml --source=DIR --output=DIR  (flags override these keys)
-task: franka_towel
-mode: soft            # soft | soft-rpm | mimicgen
-num_demos: 1000
-max_attempts: 3000
-seed: 0
-distribution: target  # the wide distribution D'
-cameras: true
-image_size: 84
-shard_size: 4
-settle_steps: 10
+../../softmimicgen/presets/franka_towel.yaml
