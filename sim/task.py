@@ -34,7 +34,6 @@ approach); ``grasp_offset`` is the site -> grasp point vector in that frame.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any
 
 import mujoco
@@ -43,75 +42,15 @@ import numpy as np
 from .base import TaskEnv, matrix_from_rot6d, rot6d_from_matrix
 from .cameras import SCENE_CAMERA, CameraRig, depth_to_points
 from .controllers.attach import AttachGrasp
-from .controllers.ik import WholeBodyIK, joint_qpos_addresses
-from .controllers.waypoints import Segment, WaypointScript
+from .controllers.ik import WholeBodyIK
+from .controllers.waypoints import MultiArmScript, Segment, WaypointScript
 from .objects.base import SceneObject
-from .robots.base import EndEffectorSpec, JointHand, ParallelGripper, RobotDescription
+from .robots.base import EndEffectorSpec, ParallelGripper, RobotDescription
+from .robots.binding import EndEffector, bind_end_effector
 from .scene import compose_robots, compose_scene
 
 _STATE_SIG = mujoco.mjtState.mjSTATE_INTEGRATION
 ACTION_SPACES = ("eef", "joint")
-
-
-def _id(model: mujoco.MjModel, kind: mujoco.mjtObj, name: str) -> int:
-    i = mujoco.mj_name2id(model, kind, name)
-    if i < 0:
-        raise ValueError(f"{kind.name.removeprefix('mjOBJ_').lower()} {name!r} not in the scene model")
-    return i
-
-
-@dataclass
-class EndEffector:
-    """An end effector bound to the compiled scene: ids and addresses resolved by name."""
-
-    spec: EndEffectorSpec
-    robot: RobotDescription
-    arm_qadr: np.ndarray
-    arm_act: np.ndarray
-    site: int
-    hand_body: int
-    cmd_act: np.ndarray
-    finger_qadr: np.ndarray
-    finger_bodies: np.ndarray
-    attach: AttachGrasp | None = None
-
-    @property
-    def name(self) -> str:
-        return self.spec.name
-
-    @property
-    def width(self) -> int:
-        return self.spec.command.width
-
-    def scene_name(self, element: str) -> str:
-        return self.robot.name_of(element)
-
-    def command_ctrl(self, command: np.ndarray) -> np.ndarray:
-        """Actuator controls of a command (gripper: 0 open .. 1 closed, linear; hand: the joint targets)."""
-        c = self.spec.command
-        if isinstance(c, ParallelGripper):
-            g = float(np.clip(command[0], 0.0, 1.0))
-            return np.array([c.ctrl_open * (1.0 - g) + c.ctrl_closed * g])
-        return np.asarray(command, float)
-
-    def finger_qpos(self, command: np.ndarray) -> np.ndarray:
-        """Finger joint positions that match a command at rest (for resets)."""
-        c = self.spec.command
-        if isinstance(c, ParallelGripper):
-            g = float(np.clip(command[0], 0.0, 1.0))
-            return np.asarray(c.finger_open) * (1.0 - g) + np.asarray(c.finger_closed) * g
-        return np.asarray(command, float)
-
-    def closure(self, data: mujoco.MjData) -> float:
-        """Measured closure in [0, 1] (0 fully open, 1 closed), mean over the fingers."""
-        c = self.spec.command
-        q = data.qpos[self.finger_qadr]
-        if isinstance(c, ParallelGripper):
-            lo, hi = np.asarray(c.finger_open), np.asarray(c.finger_closed)
-        else:
-            lo, hi = np.asarray(c.open), np.asarray(c.closed)
-        span = np.where(np.abs(hi - lo) > 1e-9, hi - lo, 1.0)
-        return float(np.clip(np.mean((q - lo) / span), 0.0, 1.0))
 
 
 class ComposedTaskEnv(TaskEnv):
@@ -193,7 +132,7 @@ class ComposedTaskEnv(TaskEnv):
             obj.bind(self.model)
         self.eefs: dict[str, EndEffector] = {}
         for robot, eef in eef_specs:
-            self.eefs[eef.name] = self._bind_eef(robot, eef, attaches.get(eef.name))
+            self.eefs[eef.name] = bind_end_effector(self.model, robot, eef, attaches.get(eef.name))
         self._robot_geoms = np.array([g for g in range(self.model.ngeom)
                                       if self.model.body(self.model.geom_bodyid[g]).name.startswith(
                                           tuple(r.prefix for r in self.robots))], dtype=int)
@@ -246,32 +185,6 @@ class ComposedTaskEnv(TaskEnv):
                 if eef.name == arm:
                     return eef
         raise ValueError(f"unknown arm {arm!r}; arms are {self.arms}")
-
-    def _bind_eef(self, robot: RobotDescription, eef: EndEffectorSpec, attach: AttachGrasp | None) -> EndEffector:
-        m = self.model
-        n = robot.name_of
-        c = eef.command
-        if isinstance(c, ParallelGripper):
-            cmd_act = [_id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, n(c.actuator))]
-            fingers = c.finger_joints
-        elif isinstance(c, JointHand):
-            cmd_act = [_id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, n(a)) for a in c.actuators]
-            fingers = c.joints
-        else:
-            raise TypeError(f"unknown end-effector command {type(c).__name__}")
-        bound = EndEffector(
-            spec=eef, robot=robot,
-            arm_qadr=joint_qpos_addresses(m, [n(j) for j in eef.arm_joints]),
-            arm_act=np.array([_id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, n(a)) for a in eef.arm_actuators]),
-            site=_id(m, mujoco.mjtObj.mjOBJ_SITE, n(eef.site)),
-            hand_body=_id(m, mujoco.mjtObj.mjOBJ_BODY, n(eef.hand_body)) if eef.hand_body else -1,
-            cmd_act=np.array(cmd_act), finger_qadr=joint_qpos_addresses(m, [n(j) for j in fingers]),
-            finger_bodies=np.array([_id(m, mujoco.mjtObj.mjOBJ_BODY, n(b)) for b in c.finger_bodies], dtype=int),
-            attach=attach,
-        )
-        if attach is not None:
-            attach.bind(m, n(eef.hand_body), n(eef.site))
-        return bound
 
     def _make_ik(self) -> WholeBodyIK:
         effectors, posture = {}, {}
@@ -498,13 +411,7 @@ class ComposedTaskEnv(TaskEnv):
 
     def command_closure(self, arm: str, command) -> float:
         """How closed a command is, 0 open .. 1 closed (a hand: mean normalised position between open and closed)."""
-        c = self._eef(arm).spec.command
-        cmd = np.atleast_1d(np.asarray(command, float))
-        if isinstance(c, ParallelGripper):
-            return float(cmd[0])
-        lo, hi = np.asarray(c.open), np.asarray(c.closed)
-        span = np.where(np.abs(hi - lo) > 1e-9, hi - lo, 1.0)
-        return float(np.clip(np.mean((cmd - lo) / span), 0.0, 1.0))
+        return self._eef(arm).command_closure(command)
 
     def _widths(self) -> list[tuple[str, int, int]]:
         """(arm, pose-or-joint width, command width) per end effector, in action order."""
@@ -650,33 +557,3 @@ class ComposedTaskEnv(TaskEnv):
         for rig in (self.rig, self._render_rig):
             if rig is not None:
                 rig.close()
-
-
-class MultiArmScript:
-    """Per-arm waypoint scripts run side by side: ``__call__(env) -> action | None``; an arm whose script is done
-    holds its last target until every script is done."""
-
-    def __init__(self, env: ComposedTaskEnv, segments: dict[str, list[Segment]]) -> None:
-        unknown = set(segments) - set(env.arms)
-        if unknown:
-            raise ValueError(f"unknown arms {sorted(unknown)}; arms are {env.arms}")
-        self.env = env
-        self._plans = {a: WaypointScript(env.eef_pose(a), segments.get(a, []), lambda p, g: (p, g))
-                       for a in env.arms}
-        self._last = {a: (env.eef_pose(a), env.gripper(a)) for a in env.arms}
-        self.length = max(len(p) for p in self._plans.values())
-        self._index = 0
-
-    def __len__(self) -> int:
-        return self.length
-
-    def __call__(self, env=None) -> np.ndarray | None:
-        if self._index >= self.length:
-            return None
-        self._index += 1
-        for arm, plan in self._plans.items():
-            step = plan()
-            if step is not None:
-                self._last[arm] = step
-        return self.env.target_to_action({a: p for a, (p, _) in self._last.items()},
-                                         {a: g for a, (_, g) in self._last.items()})

@@ -76,3 +76,33 @@ class WaypointScript:
         pose, gripper = self._plan[self._index]
         self._index += 1
         return self.to_action(pose, gripper)
+
+
+class MultiArmScript:
+    """Per-arm waypoint scripts run side by side: ``__call__(env) -> action | None``; an arm whose script is done
+    holds its last target until every script is done."""
+
+    def __init__(self, env, segments: dict[str, list[Segment]]) -> None:
+        unknown = set(segments) - set(env.arms)
+        if unknown:
+            raise ValueError(f"unknown arms {sorted(unknown)}; arms are {env.arms}")
+        self.env = env
+        self._plans = {a: WaypointScript(env.eef_pose(a), segments.get(a, []), lambda p, g: (p, g))
+                       for a in env.arms}
+        self._last = {a: (env.eef_pose(a), env.gripper(a)) for a in env.arms}
+        self.length = max(len(p) for p in self._plans.values())
+        self._index = 0
+
+    def __len__(self) -> int:
+        return self.length
+
+    def __call__(self, env=None) -> np.ndarray | None:
+        if self._index >= self.length:
+            return None
+        self._index += 1
+        for arm, plan in self._plans.items():
+            step = plan()
+            if step is not None:
+                self._last[arm] = step
+        return self.env.target_to_action({a: p for a, (p, _) in self._last.items()},
+                                         {a: g for a, (_, g) in self._last.items()})
