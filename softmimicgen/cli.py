@@ -143,7 +143,10 @@ def parse_generate(argv: list[str]):
         if isinstance(cause, ConfigError):
             raise cause from None
         where = f" (in {config_path})" if config_path is not None else ""
-        raise UsageError(f"generate: {_one_line(cause)}{where}") from None
+        text = _one_line(e)
+        if cause is not e and _one_line(cause) not in text:
+            text += f": {_one_line(cause)}"
+        raise UsageError(f"generate: {text}{where}") from None
     return cfg, config_path
 
 

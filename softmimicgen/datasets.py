@@ -317,8 +317,8 @@ class DatasetWriter:
         if self._ds is not None:
             try:
                 self._ds.finalize()
-            except Exception:  # noqa: BLE001 - best effort on the error path
-                log.exception("finalize failed while aborting %s", self.partial)
+            except Exception:  # noqa: BLE001 - best effort on the error path (the partial is removed below)
+                log.debug("finalize failed while aborting %s", self.partial, exc_info=True)
         if not self.keep_partial_on_error and self.partial.exists():
             shutil.rmtree(self.partial, ignore_errors=True)
 

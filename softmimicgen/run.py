@@ -207,8 +207,11 @@ def failures_dir(output: Path) -> Path:
 
 
 def _run_identity(run: RunConfig) -> dict[str, Any]:
-    return {"generation": run.generation.to_dict(), "config_hash": run.generation.hash(),
-            "source": str(Path(run.source).resolve()), "shard_size": run.shard_size, "version": __version__}
+    """What a resumed run must share with the run that made the work directory (as stored in JSON: tuples are
+    lists)."""
+    ident = {"generation": run.generation.to_dict(), "config_hash": run.generation.hash(),
+             "source": str(Path(run.source).resolve()), "shard_size": run.shard_size, "version": __version__}
+    return json.loads(json.dumps(ident, default=str))
 
 
 def _command_identity(run: RunConfig) -> dict[str, Any]:
