@@ -596,12 +596,13 @@ def finish(run: RunConfig, work: Path, done: dict[int, dict[str, Any]], num_shar
         if need == 0:
             break
     output = Path(run.output)
-    stats = compute_stats(records, clock.total_s(), workers, {
+    this_s = clock.this_run_s()
+    stats = compute_stats(records, clock.earlier_s + this_s, workers, {
         "task": run.generation.task, "mode": run.generation.mode, "config_hash": run.generation.hash(),
         "num_demos_requested": run.num_demos, "max_attempts": run.max_attempts,
         "complete": need == 0, "generator_version": __version__,
         "stop_reason": "complete" if need == 0 else ("time_limit" if k < num_shards else "max_attempts"),
-        "invocations": clock.invocations, "this_invocation_s": clock.this_run_s(),
+        "invocations": clock.invocations, "this_invocation_s": this_s,
         "workers_requested": run.workers,
     })
     if not shards:

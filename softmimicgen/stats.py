@@ -10,7 +10,11 @@ import numpy as np
 
 
 def compute_stats(records: list[dict[str, Any]], wall_s: float, workers: int, extra: dict[str, Any] | None = None):
-    """Aggregate per-attempt summaries (``AttemptResult.summary()``) into the run's statistics."""
+    """Aggregate per-attempt summaries (``AttemptResult.summary()``) into the run's statistics.
+
+    ``wall_s`` is the whole run's wall time (all invocations of a resumed run), so ``attempts_per_minute`` is the
+    whole run's throughput.
+    """
     n = len(records)
     succ = [r for r in records if r["success"]]
     by_reason = Counter(r["failure_reason"] for r in records if not r["success"])
@@ -58,9 +62,12 @@ def compute_stats(records: list[dict[str, Any]], wall_s: float, workers: int, ex
 
 def format_summary(stats: dict[str, Any]) -> str:
     """A few human-readable lines."""
+    resumed = ""
+    if stats.get("invocations", 1) > 1:  # wall time and throughput are the whole run's, across the resumes
+        resumed = f" over {stats['invocations']} invocations (this one {stats.get('this_invocation_s', 0):.0f} s)"
     lines = [
         f"{stats['num_success']}/{stats['num_attempts']} attempts succeeded ({100 * stats['success_rate']:.1f}%)"
-        f" in {stats['wall_time_s']:.0f} s with {stats['workers']} worker(s)",
+        f" in {stats['wall_time_s']:.0f} s{resumed} with {stats['workers']} worker(s)",
     ]
     if stats.get("attempts_per_minute"):
         lines.append(f"throughput: {stats['attempts_per_minute']:.1f} attempts/min, "
