@@ -160,7 +160,7 @@ def test_bad_inputs(source, tmp_path):
     r = run("generate", "--task=franka_rope", f"--source={source}", f"--output={tmp_path / 'o'}", "--num_demos=0")
     assert r.returncode == 2 and "num_demos" in r.stderr
     r = run("generate", "--task=franka_rope", f"--source={source}", f"--output={source}")
-    assert r.returncode == 2 and "already exists" in r.stderr
+    assert r.returncode == 2 and "own input" in r.stderr
     r = run("record-source", "--task=franka_rope", f"--output={source}", "--num_demos=1")
     assert r.returncode == 2 and "already exists" in r.stderr
     r = run("annotate", f"--source={source}", "--boundaries=0:5000")
