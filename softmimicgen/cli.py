@@ -137,7 +137,8 @@ def parse_generate(argv: list[str]):
     if config_path is not None:
         _check_yaml(config_path)
     try:
-        cfg = draccus.parse(GenerateConfig, config_path=config_path, args=args, exit_on_error=False)
+        cfg = draccus.parse(GenerateConfig, config_path=config_path, args=args, exit_on_error=False,
+                            prog="softmimicgen generate")
     except (DraccusException, argparse.ArgumentError, TypeError, ValueError) as e:
         cause = _root_cause(e)
         if isinstance(cause, ConfigError):

@@ -2,7 +2,9 @@
 
 Layout while running (``<output>.work/``)::
 
+    .lock                    flock held by the live run (its pid inside); taken before anything is deleted
     run.json                 the generation config and its hash (a resume must match it)
+    clock.json               wall time of earlier invocations (stats report the whole run's time)
     shards/shard-000007/     a complete LeRobotDataset of that shard's successful attempts (may be absent)
     shards/shard-000007.json the shard's attempt records; written last, so it marks the shard complete
     failures/shard-000007/   failed attempts (with --save_failures)
@@ -11,6 +13,9 @@ Shard ``k`` holds attempts ``[k * shard_size, (k+1) * shard_size)``; attempt ``a
 ``attempt_seed(seed, a)``. The dataset is the first ``num_demos`` successes in attempt order, so the result does not
 depend on the number of workers or on interruptions. After a kill -9 or Ctrl-C, complete shards stay; anything else
 is discarded on restart and regenerated from its seeds. ``<output>`` appears (by rename) only when complete.
+
+Nothing a run writes or deletes may overlap its inputs (``--source``, ``--config``), checked before anything is
+touched; ``--overwrite`` takes the lock first, so it never removes a live run's files.
 """
 
 from __future__ import annotations
