@@ -97,3 +97,62 @@ def test_bad_layouts_are_refused():
         Clash(cameras=())
     with pytest.raises(ValueError, match="action must have 20 entries"):
         TwoPandas(cameras=()).step(np.zeros(10, np.float32))
+
+
+class G1Reach(ComposedTaskEnv):
+    """The G1 upper body with Dex3 hands at the table (a test scene): a floating-base humanoid, hands of width 7."""
+
+    name = "g1_reach"
+    max_episode_steps = 100
+    task_spec = TaskSpec(arms={a: (SubtaskSpec(name="reach", object_ref="cube", soft=False),)
+                               for a in ("left", "right")})
+
+    def build_robots(self):
+        from softmimicgen.sim.robots.g1 import g1_robot
+
+        return [g1_robot()]
+
+    def build_objects(self):
+        return [Cube("cube")]
+
+    def reset_objects(self, rng, distribution):
+        self._objects["cube"].set_pose(self.data, np.array([0.3, 0.0, 0.025]), 0.0)
+
+    def subtask_signals(self):
+        return {}
+
+    def is_success(self):
+        return False
+
+    def make_demonstrator(self, seed):
+        return None
+
+
+def test_humanoid_with_hands_fits_the_layer():
+    env = G1Reach(cameras=())
+    assert env.arms == ("left", "right")
+    names = {env.model.joint(j).name for j in range(env.model.njnt)}
+    assert "g1/floating_base_joint" not in names and "g1/left_knee_joint" not in names
+    # the waist comes first in qpos, then the left arm: arms are found by name
+    assert env.eefs["left"].arm_qadr.min() > 7 + 2  # cube free joint (7) + waist (3)
+    feats = env.features
+    assert feats["action"]["shape"] == (2 * (9 + 7),)
+    assert "left_left_hand_thumb_0_joint" in feats["action"]["names"]
+    assert "right_right_hand_index_1_joint_pos" in feats["observation.state"]["names"]
+    env.reset(0)
+    closed = np.array(env.eefs["right"].spec.command.closed)
+    targets = {a: env.eef_pose(a) for a in env.arms}
+    targets["left"][:3, 3] += [0.03, 0.0, 0.03]
+    goal = targets["left"][:3, 3].copy()
+    for _ in range(30):
+        env.step(env.target_to_action(targets, {"left": np.zeros(7), "right": closed}))
+    assert np.linalg.norm(env.eef_pose("left")[:3, 3] - goal) < 0.01
+    assert env.gripper_closure("right") > 0.8 and env.gripper_closure("left") < 0.1
+    assert env.command_closure("right", env.gripper("right")) == pytest.approx(1.0)
+    assert env.gripper("right").shape == (7,)
+    saved = env.get_state()
+    env.step(env.target_to_action(targets, {"left": closed, "right": closed}))
+    after = env.get_state()
+    env.set_state(saved)
+    env.step(env.target_to_action(targets, {"left": closed, "right": closed}))
+    assert np.array_equal(env.get_state(), after)

@@ -47,6 +47,10 @@ class WholeBodyIK:
         collision_pairs: pairs of geom-name lists that must not come closer than ``min_distance`` (e.g. the left and
             the right arm's collision geoms); ``None`` or empty for none.
         min_distance: minimum distance of a collision pair, metres.
+        uniform_step: scale the whole joint step down when one joint exceeds ``max_joint_step`` (keeps the
+            direction of the motion; for arms whose Jacobian is ill-conditioned near their home, e.g. the G1) instead
+            of clipping each joint on its own (the default, cheaper to reason about for a well-conditioned arm).
+        lm_damping: Levenberg-Marquardt damping of the frame tasks (larger = calmer near singularities).
     """
 
     def __init__(
@@ -62,16 +66,19 @@ class WholeBodyIK:
         max_joint_step: float = 0.12,
         collision_pairs: Sequence[tuple[Sequence[str], Sequence[str]]] | None = None,
         min_distance: float = 0.02,
+        uniform_step: bool = False,
+        lm_damping: float = 1e-3,
     ) -> None:
         self.model = model
         self.iterations = iterations
         self.dt = dt
         self.max_joint_step = max_joint_step
+        self.uniform_step = uniform_step
         self.names = tuple(effectors)
         self.configuration = mink.Configuration(model)
         self.frame_tasks = {
             eef: mink.FrameTask(site, "site", position_cost=position_cost, orientation_cost=orientation_cost,
-                                lm_damping=1e-3)
+                                lm_damping=lm_damping)
             for eef, (site, _) in effectors.items()
         }
         self.posture_task = mink.PostureTask(model, cost=posture_cost)
@@ -82,6 +89,9 @@ class WholeBodyIK:
                                                             collision_detection_distance=min_distance + 0.05))
         self._tasks = [*self.frame_tasks.values(), self.posture_task]
         self._qadr = {eef: joint_qpos_addresses(model, joints) for eef, (_, joints) in effectors.items()}
+        frozen = self._coupled_undriven_joints(effectors)
+        if frozen:  # e.g. a humanoid's waist when no end effector drives it: the QP must not move it either
+            self.limits.append(mink.VelocityLimit(model, dict.fromkeys(frozen, 1e-9)))
         self._site_ids = {eef: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, site)
                           for eef, (site, _) in effectors.items()}
         self._posture = np.asarray(model.qpos0, dtype=float).copy()
@@ -90,6 +100,20 @@ class WholeBodyIK:
         self.posture_task.set_target(self._posture)
         self._driven = np.unique(np.concatenate(list(self._qadr.values())))
         self.q = self._posture.copy()
+
+    def _coupled_undriven_joints(self, effectors: dict[str, tuple[str, Sequence[str]]]) -> list[str]:
+        """1-dof joints that move some end-effector site but are driven by no end effector (names)."""
+        m = self.model
+        driven = {j for _, joints in effectors.values() for j in joints}
+        ancestors: set[int] = set()
+        for site, _ in effectors.values():
+            body = int(m.site_bodyid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, site)])
+            while body > 0:
+                ancestors.add(body)
+                body = int(m.body_parentid[body])
+        return [m.joint(j).name for j in range(m.njnt)
+                if m.jnt_bodyid[j] in ancestors and m.joint(j).name not in driven
+                and int(m.jnt_type[j]) in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))]
 
     # --- state ------------------------------------------------------------------------------------------------------
     def reset(self, joints: dict[str, np.ndarray]) -> None:
@@ -135,7 +159,12 @@ class WholeBodyIK:
             self.configuration.integrate_inplace(v, self.dt)
         q_new = self.configuration.q
         d = self._driven
-        q[d] += np.clip(q_new[d] - q[d], -self.max_joint_step, self.max_joint_step)
+        step = q_new[d] - q[d]
+        if self.uniform_step:
+            peak = float(np.max(np.abs(step))) if len(step) else 0.0
+            q[d] += step * min(1.0, self.max_joint_step / peak) if peak > 0 else step
+        else:
+            q[d] += np.clip(step, -self.max_joint_step, self.max_joint_step)
         if commit:
             self.q = q
         self.configuration.update(self.q)

@@ -83,10 +83,13 @@ class EndEffector:
 
 
 def _between(q: np.ndarray, lo, hi) -> float:
-    """Mean normalised position of ``q`` between ``lo`` (0) and ``hi`` (1), clipped to [0, 1]."""
+    """Mean normalised position of ``q`` between ``lo`` (0) and ``hi`` (1) over the joints that move between the two
+    (a joint with ``lo == hi`` says nothing about closure), clipped to [0, 1]."""
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    span = np.where(np.abs(hi - lo) > 1e-9, hi - lo, 1.0)
-    return float(np.clip(np.mean((q - lo) / span), 0.0, 1.0))
+    moving = np.abs(hi - lo) > 1e-9
+    if not moving.any():
+        return 0.0
+    return float(np.clip(np.mean((np.asarray(q, float)[moving] - lo[moving]) / (hi - lo)[moving]), 0.0, 1.0))
 
 
 def bind_end_effector(model: mujoco.MjModel, robot: RobotDescription, eef: EndEffectorSpec,
