@@ -4,6 +4,13 @@ An attempt is a pure function of (config, source library, scene seed). Each arm 
 waypoint queue (the per-arm data model of Isaac Lab Mimic); single-arm tasks go through the same path. The
 episode is kept only if the task succeeds at the end, after ``settle_steps`` of holding the last targets.
 
+Every control step each arm executes one waypoint of its current subtask, or holds its last target while it waits.
+An arm whose queue is empty plans its next subtask as soon as the task spec's constraints allow
+(:mod:`softmimicgen.sim.spec`): a ``Sequential`` wait (``min_time_diff=-1``) keeps it from starting, a
+``Sequential`` with ``min_time_diff=N >= 0`` holds it N steps before the end of its subtask, and a ``Coordination``
+plans both arms of the pair at once from one source episode with one transform. Step counts in records are control
+steps since the reset.
+
 Registration is chosen per subtask from a registry of strategies (:mod:`softmimicgen.registration.strategies`):
 * ``soft``: thin-plate spline on the simulator's node correspondence (the SoftMimicGen paper) for soft subtasks,
   the rigid object-frame transform for rigid ones (``SubtaskSpec.soft=False``).
@@ -20,15 +27,22 @@ from typing import Any
 
 import numpy as np
 
-from softmimicgen.config import GenerationConfig
+from softmimicgen.config import MODES, GenerationConfig
 from softmimicgen.recording import make_frame
-from softmimicgen.registration import Observation, RegistrationStrategy, Warp, make_registration, strategy_name
+from softmimicgen.registration import (
+    Observation,
+    RegistrationStrategy,
+    RigidWarp,
+    Warp,
+    make_registration,
+    strategy_name,
+)
 from softmimicgen.selection import Candidate, needs_all_registrations, select
-from softmimicgen.sim.spec import SubtaskSpec
+from softmimicgen.sim.spec import Coordination, SubtaskRef, SubtaskSpec, TaskSpec
 from softmimicgen.source import SourceLibrary, SourceSegment
-from softmimicgen.trajectory import Waypoints, add_action_noise, hold, interpolation, pose_distance
+from softmimicgen.trajectory import Command, Waypoints, add_action_noise, hold, interpolation, pose_distance
 
-MODES = ("soft", "soft-rpm", "mimicgen")
+__all__ = ["MODES", "AttemptResult", "GenerationConfig", "Registrar", "SubtaskRecord", "plan_subtask", "run_attempt"]
 
 # failure reasons (stats.json counts them per subtask)
 WARP_REJECTED = "warp_rejected"
@@ -47,6 +61,23 @@ def attempt_seed(base_seed: int, attempt: int) -> int:
 
 @dataclass
 class SubtaskRecord:
+    """What one arm's subtask of an attempt used and when it ran (provenance; ``stats.json`` counts per
+    ``"<arm>/<name>"``).
+
+    Attributes:
+        arm, subtask, name: the end effector, its subtask index and the subtask's name.
+        source_episode: the source episode the segment was cut from; window: its frames ``[start, end)``.
+        registration_cost: cost of the chosen registration (the pair's ``first`` for a coordinated subtask).
+        num_candidates: source segments the choice was made among.
+        registration_s: seconds spent observing, registering and selecting (0 for the second arm of a pair).
+        registration: the strategy that produced the warp (``"tps"``, ``"tps_rpm"``, ``"rigid"``).
+        scheme: for a coordinated subtask, how the pair was moved (``"transform"``, ``"translate"``, ``"replay"``).
+        coordinated_with: ``"<arm>/<subtask name>"`` of the partner of a coordinated subtask, else None.
+        start_step: control step of the subtask's first waypoint (its approach); segment_step: control step at
+            which its source segment started playing; end_step: control steps done when its last waypoint was
+            executed (-1 while unfinished).
+    """
+
     arm: str
     subtask: int
     name: str
@@ -55,6 +86,12 @@ class SubtaskRecord:
     registration_cost: float
     num_candidates: int
     registration_s: float
+    registration: str = ""
+    scheme: str | None = None
+    coordinated_with: str | None = None
+    start_step: int = -1
+    segment_step: int = -1
+    end_step: int = -1
 
 
 @dataclass
@@ -63,7 +100,7 @@ class AttemptResult:
     seed: int
     success: bool
     failure_reason: str | None
-    failure_subtask: str | None  # "<arm>/<subtask name>"
+    failure_subtask: str | None  # "<arm>/<subtask name>" (comma-separated when several arms were at fault)
     failure_detail: str | None  # the task's own reason (``env.failure_reason()``) for a task failure
     subtasks: list[SubtaskRecord]
     num_steps: int
@@ -79,6 +116,7 @@ class AttemptResult:
         return d
 
     def provenance(self, config: GenerationConfig, version: str) -> dict[str, Any]:
+        """Per-episode provenance; list entries are per subtask record, in planning order."""
         return {
             "seed": self.seed,
             "attempt": self.attempt,
@@ -87,6 +125,10 @@ class AttemptResult:
             "source_episodes": [s.source_episode for s in self.subtasks],
             "registration_costs": [s.registration_cost for s in self.subtasks],
             "subtasks": [f"{s.arm}/{s.name}" for s in self.subtasks],
+            "arms": [s.arm for s in self.subtasks],
+            "subtask_indices": [s.subtask for s in self.subtasks],
+            "registrations": [s.registration for s in self.subtasks],
+            "coordinated_with": [s.coordinated_with for s in self.subtasks],
             "windows": [list(s.window) for s in self.subtasks],
             "generator_version": version,
             "config_hash": config.hash(),
@@ -102,7 +144,9 @@ class _Failure(Exception):
 class GraspMonitor:
     """Per arm: a close command must produce a grasp within ``patience`` steps and keep it until the next open.
 
-    Works with any task whose ``is_grasping(arm)`` returns a bool; does nothing when it returns None.
+    Whether a command means "closed" is the env's call (``env.command_closure(arm, command)`` >= 0.5, so commands
+    of any width work). Works with any task whose ``is_grasping(arm)`` returns a bool; does nothing for an arm
+    while it returns None.
     """
 
     def __init__(self, arms: tuple[str, ...], patience: int) -> None:
@@ -110,9 +154,10 @@ class GraspMonitor:
         self.closed_for = dict.fromkeys(arms, 0)
         self.held = dict.fromkeys(arms, False)
 
-    def update(self, env, grippers: dict[str, float]) -> str | None:
-        for arm, g in grippers.items():
-            if g < 0.5:
+    def update(self, env, commands: dict[str, Command]) -> tuple[str, str] | None:
+        """``(failure reason, arm)`` of the first arm that missed or lost its grasp this step, else None."""
+        for arm, command in commands.items():
+            if env.command_closure(arm, command) < 0.5:
                 self.closed_for[arm], self.held[arm] = 0, False
                 continue
             self.closed_for[arm] += 1
@@ -122,9 +167,9 @@ class GraspMonitor:
             if grasping:
                 self.held[arm] = True
             elif self.held[arm]:
-                return OBJECT_LOST
+                return OBJECT_LOST, arm
             elif self.closed_for[arm] > self.patience:
-                return GRASP_MISSED
+                return GRASP_MISSED, arm
         return None
 
 
@@ -176,14 +221,25 @@ class Registrar:
 # --------------------------------------------------------------------------------------------------------------
 @dataclass
 class _ArmState:
+    """One arm during an attempt: its subtasks, boundary offsets and the waypoint queue being executed.
+
+    ``gates``: ``(queue position, subtask waited for)``; the arm holds at that position until that subtask (of
+    another arm) has ended (``Sequential`` with ``min_time_diff >= 0``). ``ended``: subtask index -> control steps
+    done when it ended.
+    """
+
     subtasks: tuple[SubtaskSpec, ...]
     offsets: list[int]
     next_subtask: int = 0
     queue: Waypoints = field(default_factory=Waypoints.empty)
     pos: int = 0
     last_target: np.ndarray = field(default_factory=lambda: np.eye(4))
-    last_gripper: float = 0.0
+    last_gripper: Command = 0.0
     current: str | None = None
+    record: SubtaskRecord | None = None
+    segment_pos: int = 0
+    gates: list[tuple[int, SubtaskRef]] = field(default_factory=list)
+    ended: dict[int, int] = field(default_factory=dict)
 
     @property
     def idle(self) -> bool:
@@ -225,21 +281,34 @@ def interpolation_steps(start: np.ndarray, end: np.ndarray, min_steps: int, fps:
     return max(int(min_steps), int(np.ceil(need)))
 
 
-def plan_subtask(env, library: SourceLibrary, config: GenerationConfig, registrar: Registrar, arm: str,
-                 state: _ArmState, rng: np.random.Generator) -> tuple[Waypoints, SubtaskRecord]:
-    """Choose and warp a source segment for the arm's next subtask; the waypoints to execute."""
-    from softmimicgen.warp import warp_poses
+@dataclass
+class _Choice:
+    """A selected source segment and the warp that moves it into the scene now."""
 
-    i = state.next_subtask
-    spec = config.subtask(state.subtasks[i])
-    where = f"{arm}/{spec.name}"
-    segments = library.candidates(arm, i)
+    segment: SourceSegment
+    window: tuple[int, int]
+    warp: Warp
+    cost: float
+    registration: str
+    num_candidates: int
+    registration_s: float
+
+
+def _choose(env, library: SourceLibrary, config: GenerationConfig, registrar: Registrar, arm: str, index: int,
+            spec: SubtaskSpec, offsets: list[int], rng: np.random.Generator,
+            episodes: set[int] | None = None) -> _Choice:
+    """Observe the subtask's object, register the candidate segments (restricted to ``episodes``) and select one."""
+    segments = library.candidates(arm, index)
+    if episodes is not None:
+        segments = [s for s in segments if s.episode_index in episodes]
+        if not segments:
+            raise ValueError(f"no source segment of {arm}/{spec.name} in episodes {sorted(episodes)}")
     t0 = time.perf_counter()
     now = registrar.observe(env, spec, rng)
-    windows = [segment_window(s, state.offsets) for s in segments]
+    windows = [segment_window(s, offsets) for s in segments]
     obj_pose = env.object_pose(spec.object_ref) if spec.selection_strategy == "nearest_object" else None
     cands = []
-    fitted: dict[int, tuple[Any, float]] = {}
+    fitted: dict[int, tuple[Warp, float]] = {}
     for j, (seg, (ws, _)) in enumerate(zip(segments, windows, strict=True)):
         dist = pose_distance(seg.start_object_pose(ws), obj_pose) if obj_pose is not None else np.inf
         cost = np.inf
@@ -251,21 +320,171 @@ def plan_subtask(env, library: SourceLibrary, config: GenerationConfig, registra
     if choice not in fitted:
         fitted[choice] = registrar.register(segments[choice], windows[choice][0], now)
     warp, cost = fitted[choice]
-    reg_s = time.perf_counter() - t0
-    seg = segments[choice]
-    ws, we = windows[choice]
-    poses, gripper = seg.window(ws, we)
+    return _Choice(segments[choice], windows[choice], warp, float(cost), registrar.name(spec), len(segments),
+                   time.perf_counter() - t0)
+
+
+def _warped_segment(env, config: GenerationConfig, arm: str, state: _ArmState, spec: SubtaskSpec,
+                    seg: SourceSegment, window: tuple[int, int], warp: Warp) -> tuple[Waypoints, Waypoints]:
+    """(approach, segment): interpolation from the arm's last target + fixed steps, and the warped source segment
+    (its commands replayed unwarped). Raises a ``warp_rejected`` failure for an invalid warp."""
+    from softmimicgen.warp import warp_poses
+
+    poses, commands = seg.window(*window)
     offset = env.grasp_offset(arm) if config.grasp_point_warp else None
     warped, valid = warp_poses(warp, poses, grasp_offset=offset, max_condition=config.max_condition)
-    record = SubtaskRecord(arm, i, spec.name, seg.episode_index, (ws, we), float(cost), len(segments), reg_s)
     if not np.all(valid):
-        raise _Failure(WARP_REJECTED, where)
+        raise _Failure(WARP_REJECTED, f"{arm}/{spec.name}")
     steps = interpolation_steps(state.last_target, warped[0], spec.num_interpolation_steps, env.fps,
                                 config.max_interpolation_speed, config.max_interpolation_angular_speed)
-    wp = interpolation(state.last_target, warped[0], state.last_gripper, steps)
-    wp = wp.then(hold(warped[0], state.last_gripper, spec.num_fixed_steps))
-    wp = add_action_noise(wp.then(Waypoints(warped, gripper)), spec.action_noise, rng)
-    return wp, record
+    approach = interpolation(state.last_target, warped[0], state.last_gripper, steps)
+    approach = approach.then(hold(warped[0], state.last_gripper, spec.num_fixed_steps))
+    return approach, Waypoints(warped, commands)
+
+
+def plan_subtask(env, library: SourceLibrary, config: GenerationConfig, registrar: Registrar, arm: str,
+                 state: _ArmState, rng: np.random.Generator,
+                 episodes: set[int] | None = None) -> tuple[Waypoints, SubtaskRecord]:
+    """Choose and warp a source segment for the arm's next subtask (not coordinated); the waypoints to execute.
+
+    ``episodes`` restricts the choice to those source episodes (shared source selection).
+    """
+    i = state.next_subtask
+    spec = config.subtask(state.subtasks[i])
+    c = _choose(env, library, config, registrar, arm, i, spec, state.offsets, rng, episodes)
+    record = SubtaskRecord(arm, i, spec.name, c.segment.episode_index, c.window, c.cost, c.num_candidates,
+                           c.registration_s, registration=c.registration)
+    approach, segment = _warped_segment(env, config, arm, state, spec, c.segment, c.window, c.warp)
+    state.segment_pos = len(approach)
+    return add_action_noise(approach.then(segment), spec.action_noise, rng), record
+
+
+def _pair_warp(env, config: GenerationConfig, coord: Coordination, choice: _Choice) -> Warp:
+    """The one warp both arms of a coordinated pair are moved by (see ``Coordination.scheme``)."""
+    if coord.scheme == "transform":
+        return choice.warp
+    shift = np.zeros(3)
+    if coord.scheme == "translate":
+        pose = choice.segment.window(*choice.window)[0][0]
+        grasp = pose[:3, 3] + pose[:3, :3] @ (env.grasp_offset(coord.first[0]) if config.grasp_point_warp else 0.0)
+        shift = np.asarray(choice.warp(grasp)) - grasp
+    return RigidWarp(np.eye(3), shift)
+
+
+class _Scheduler:
+    """The attempt's constraint bookkeeping: who may start, who must hold, pair decisions, shared source."""
+
+    def __init__(self, spec: TaskSpec, states: dict[str, _ArmState]) -> None:
+        self.spec, self.states = spec, states
+        self.pair_choices: dict[Coordination, tuple[_Choice, Warp]] = {}
+        self.shared_episode: int | None = None
+
+    def ended(self, ref: SubtaskRef) -> bool:
+        return ref[1] in self.states[ref[0]].ended
+
+    def may_start(self, ref: SubtaskRef) -> bool:
+        """All ``min_time_diff=-1`` waits of ``ref`` are over."""
+        return all(self.ended(c.first) for c in self.spec.waits_for(ref) if c.min_time_diff < 0)
+
+    def ready(self, ref: SubtaskRef) -> bool:
+        """The arm of ``ref`` is free, at that subtask, and may start it."""
+        st = self.states[ref[0]]
+        return st.idle and st.next_subtask == ref[1] < len(st.subtasks) and self.may_start(ref)
+
+    def holding(self, st: _ArmState) -> bool:
+        """The arm stands at a ``min_time_diff >= 0`` gate whose subtask has not ended."""
+        return any(st.pos >= at and not self.ended(ref) for at, ref in st.gates)
+
+    def episodes(self) -> set[int] | None:
+        return None if self.shared_episode is None else {self.shared_episode}
+
+    def chose(self, episode: int) -> None:
+        if self.spec.select_source == "shared" and self.shared_episode is None:
+            self.shared_episode = episode
+
+
+def _label(states: dict[str, _ArmState], ref: SubtaskRef) -> str:
+    return f"{ref[0]}/{states[ref[0]].subtasks[ref[1]].name}"
+
+
+def _start(state: _ArmState, queue: Waypoints, record: SubtaskRecord, step: int, spec: TaskSpec,
+           sched: _Scheduler) -> None:
+    """Make ``queue`` the arm's current subtask from control step ``step`` on, with its ``min_time_diff >= 0``
+    gates."""
+    ref = (record.arm, record.subtask)
+    state.current = f"{record.arm}/{record.name}"
+    state.queue, state.pos, state.record = queue, 0, record
+    record.start_step = step
+    state.gates = [(max(0, len(queue) - c.min_time_diff), c.first) for c in spec.waits_for(ref)
+                   if c.min_time_diff >= 0 and not sched.ended(c.first)]
+    state.next_subtask += 1
+
+
+def _plan_pair(env, library: SourceLibrary, config: GenerationConfig, registrar: Registrar,
+               states: dict[str, _ArmState], sched: _Scheduler, coord: Coordination, arms: list[str], step: int,
+               rng: np.random.Generator) -> list[SubtaskRecord]:
+    """Plan the members of a coordinated pair given in ``arms`` (both, or the late one without synchronised start):
+    one source episode and one warp, chosen on ``coord.first``."""
+    if coord not in sched.pair_choices:
+        arm, i = coord.first
+        spec = config.subtask(states[arm].subtasks[i])
+        choice = _choose(env, library, config, registrar, arm, i, spec, states[arm].offsets, rng, sched.episodes())
+        sched.chose(choice.segment.episode_index)
+        sched.pair_choices[coord] = (choice, _pair_warp(env, config, coord, choice))
+    choice, warp = sched.pair_choices[coord]
+    planned = []
+    for ref in coord.members:
+        if ref[0] not in arms:
+            continue
+        st = states[ref[0]]
+        spec = config.subtask(st.subtasks[ref[1]])
+        seg = next(s for s in library.candidates(*ref) if s.episode_index == choice.segment.episode_index)
+        window = choice.window if ref == coord.first else segment_window(seg, st.offsets)
+        approach, segment = _warped_segment(env, config, ref[0], st, spec, seg, window, warp)
+        planned.append((ref, st, spec, window, approach, segment))
+    if coord.synchronize_start and len(planned) == 2:
+        # align in source time: both segments start at the earlier source start frame, plus each one's delay
+        first_frame = min(p[3][0] for p in planned)
+        begin = max(len(p[4]) - (p[3][0] - first_frame) for p in planned)
+        planned = [(ref, st, spec, window, approach.then(hold(segment.poses[0], st.last_gripper,
+                                                              begin + window[0] - first_frame - len(approach))),
+                    segment) for ref, st, spec, window, approach, segment in planned]
+    records = []
+    for ref, st, spec, window, approach, segment in planned:
+        partner = coord.partner(ref)
+        first = ref == coord.first
+        record = SubtaskRecord(ref[0], ref[1], spec.name, choice.segment.episode_index, window, choice.cost,
+                               choice.num_candidates, choice.registration_s if first else 0.0,
+                               registration=choice.registration, scheme=coord.scheme,
+                               coordinated_with=_label(states, partner))
+        st.segment_pos = len(approach)
+        _start(st, add_action_noise(approach.then(segment), spec.action_noise, rng), record, step, sched.spec, sched)
+        records.append(record)
+    return records
+
+
+def _plan_ready(env, library: SourceLibrary, config: GenerationConfig, registrar: Registrar,
+                states: dict[str, _ArmState], sched: _Scheduler, step: int,
+                rng: np.random.Generator) -> list[SubtaskRecord]:
+    """Plan the next subtask of every free arm whose constraints allow it (arms in env order)."""
+    records: list[SubtaskRecord] = []
+    for arm, st in states.items():
+        ref = (arm, st.next_subtask)
+        if not sched.ready(ref):
+            continue
+        coord = sched.spec.coordination(ref)
+        if coord is None:
+            st.current = f"{arm}/{st.subtasks[ref[1]].name}"
+            queue, record = plan_subtask(env, library, config, registrar, arm, st, rng, sched.episodes())
+            sched.chose(record.source_episode)
+            _start(st, queue, record, step, sched.spec, sched)
+            records.append(record)
+        elif not coord.synchronize_start:
+            records += _plan_pair(env, library, config, registrar, states, sched, coord, [arm], step, rng)
+        elif sched.ready(coord.partner(ref)):
+            records += _plan_pair(env, library, config, registrar, states, sched, coord,
+                                  [coord.first[0], coord.second[0]], step, rng)
+    return records
 
 
 def run_attempt(env, library: SourceLibrary, config: GenerationConfig, attempt: int,
@@ -276,11 +495,13 @@ def run_attempt(env, library: SourceLibrary, config: GenerationConfig, attempt: 
     registrar = registrar or Registrar(config)
     rng = np.random.default_rng([seed, 1])  # attempt randomness: offsets, selection, noise, point clouds
     env.reset(seed, config.distribution)
+    spec: TaskSpec = env.task_spec
     states: dict[str, _ArmState] = {}
     for arm in env.arms:
-        subtasks = tuple(config.subtask(s) for s in env.task_spec.subtasks(arm))
+        subtasks = tuple(config.subtask(s) for s in spec.subtasks(arm))
         states[arm] = _ArmState(subtasks, sample_offsets(subtasks, rng, config.offsets),
                                 last_target=env.eef_pose(arm), last_gripper=env.gripper(arm))
+    sched = _Scheduler(spec, states)
     frames: list[dict[str, Any]] | None = [] if record else None
     records: list[SubtaskRecord] = []
     sim_s = 0.0
@@ -291,13 +512,7 @@ def run_attempt(env, library: SourceLibrary, config: GenerationConfig, attempt: 
     settle_left = config.settle_steps
     try:
         while True:
-            for arm, st in states.items():
-                if st.idle and st.next_subtask < len(st.subtasks):
-                    st.current = f"{arm}/{st.subtasks[st.next_subtask].name}"
-                    st.queue, rec = plan_subtask(env, library, config, registrar, arm, st, rng)
-                    st.pos = 0
-                    st.next_subtask += 1
-                    records.append(rec)
+            records += _plan_ready(env, library, config, registrar, states, sched, steps, rng)
             if all(st.finished for st in states.values()):
                 if settle_left <= 0:
                     break
@@ -306,8 +521,10 @@ def run_attempt(env, library: SourceLibrary, config: GenerationConfig, attempt: 
                 raise _Failure(TIMEOUT, _current(states))
             targets, grippers = {}, {}
             for arm, st in states.items():
-                if not st.idle:
-                    st.last_target, st.last_gripper = st.queue.poses[st.pos], float(st.queue.gripper[st.pos])
+                if not st.idle and not sched.holding(st):
+                    if st.pos == st.segment_pos and st.record is not None:
+                        st.record.segment_step = steps
+                    st.last_target, st.last_gripper = st.queue.poses[st.pos], st.queue.command(st.pos)
                     st.pos += 1
                 targets[arm], grippers[arm] = st.last_target, st.last_gripper
             action = env.target_to_action(targets, grippers)
@@ -317,13 +534,18 @@ def run_attempt(env, library: SourceLibrary, config: GenerationConfig, attempt: 
             env.step(action)
             sim_s += time.perf_counter() - t0
             steps += 1
-            err = max(np.linalg.norm(env.eef_pose(a)[:3, 3] - targets[a][:3, 3]) for a in env.arms)
-            off_track = off_track + 1 if err > config.tracking_threshold else 0
+            for st in states.values():
+                if st.idle and st.record is not None and st.record.end_step < 0:
+                    st.record.end_step = steps
+                    st.ended[st.record.subtask] = steps
+            errors = {a: float(np.linalg.norm(env.eef_pose(a)[:3, 3] - targets[a][:3, 3])) for a in env.arms}
+            worst = max(errors, key=errors.__getitem__)
+            off_track = off_track + 1 if errors[worst] > config.tracking_threshold else 0
             if off_track >= config.tracking_patience:
-                raise _Failure(TRACKING, _current(states))
+                raise _Failure(TRACKING, states[worst].current)
             lost = grasp.update(env, grippers)
             if lost is not None:
-                raise _Failure(lost, _current(states))
+                raise _Failure(lost[0], states[lost[1]].current)
         success = bool(env.is_success())
         if not success:
             failure = _Failure(TASK_FAILURE, _current(states), env.failure_reason())

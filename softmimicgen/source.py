@@ -15,8 +15,8 @@ from typing import Any
 import numpy as np
 
 from softmimicgen.datasets import DATAGEN_PREFIX, DatasetError, check_dataset, read_frames, read_sidecar, write_sidecar
-from softmimicgen.registration.strategies import SourceState
-from softmimicgen.sim.spec import SubtaskSpec, TaskSpec
+from softmimicgen.registration.strategies import REGISTRATIONS, SourceState
+from softmimicgen.sim.spec import Coordination, SubtaskSpec, TaskSpec
 
 
 @dataclass
@@ -26,7 +26,7 @@ class SourceEpisode:
     episode_index: int
     target_poses: dict[str, np.ndarray]  # arm -> (T,4,4) commanded eef poses
     eef_poses: dict[str, np.ndarray]  # arm -> (T,4,4) measured eef poses
-    gripper: dict[str, np.ndarray]  # arm -> (T,) commands in [0,1]
+    gripper: dict[str, np.ndarray]  # arm -> (T,) gripper commands in [0,1], or (T,k) commands of width k
     nodes: dict[str, np.ndarray]  # object -> (T,N,3)
     object_poses: dict[str, np.ndarray]  # object -> (T,4,4)
     signals: dict[str, np.ndarray]  # name -> (T,) bool
@@ -71,7 +71,7 @@ class SourceSegment:
                            self.start_object_pose(frame))
 
     def window(self, start: int, end: int) -> tuple[np.ndarray, np.ndarray]:
-        """Target poses (K,4,4) and gripper commands (K,) for frames ``[start, end)`` of this arm."""
+        """Target poses (K,4,4) and end-effector commands (K,) or (K,k) for frames ``[start, end)`` of this arm."""
         return self.episode.target_poses[self.arm][start:end], self.episode.gripper[self.arm][start:end]
 
 
@@ -129,8 +129,7 @@ def load_episodes(root: str | Path, task: str | None = None) -> tuple[dict[str, 
                 episode_index=int(e),
                 target_poses={a: pose(f"{DATAGEN_PREFIX}target_pose.{a}") for a in sidecar["arms"]},
                 eef_poses={a: pose(f"{DATAGEN_PREFIX}eef_pose.{a}") for a in sidecar["arms"]},
-                gripper={a: cols[f"{DATAGEN_PREFIX}gripper_command.{a}"][rows].reshape(-1).astype(float)
-                         for a in sidecar["arms"]},
+                gripper={a: _commands(cols[f"{DATAGEN_PREFIX}gripper_command.{a}"][rows]) for a in sidecar["arms"]},
                 nodes={o: cols[f"{DATAGEN_PREFIX}nodes.{o}"][rows].astype(np.float64).reshape(len(rows), -1, 3)
                        for o in sidecar["objects"]},
                 object_poses={o: pose(f"{DATAGEN_PREFIX}object_pose.{o}") for o in sidecar["objects"]},
@@ -138,6 +137,13 @@ def load_episodes(root: str | Path, task: str | None = None) -> tuple[dict[str, 
             )
         )
     return sidecar, episodes
+
+
+def _commands(column: np.ndarray) -> np.ndarray:
+    """A command column as (T,) for width 1 or (T,k) for wider commands (hand joint targets), float64."""
+    arr = np.asarray(column, float)
+    arr = arr.reshape(len(arr), -1)
+    return arr[:, 0].copy() if arr.shape[1] == 1 else arr
 
 
 def first_rise(signal: np.ndarray, after: int) -> int | None:
@@ -150,8 +156,10 @@ def first_rise(signal: np.ndarray, after: int) -> int | None:
 
 
 def gripper_changes(gripper: np.ndarray, threshold: float = 0.5) -> list[int]:
-    """Frames where the binarised gripper command changes (open<->closed)."""
-    closed = np.asarray(gripper) > threshold
+    """Frames where the binarised gripper command changes (open<->closed). For (T,k) commands the first component
+    is used (``TaskEnv.command_closure``'s default); tasks with hands should give termination signals instead."""
+    g = np.asarray(gripper, float)
+    closed = (g if g.ndim == 1 else g.reshape(len(g), -1)[:, 0]) > threshold
     return [int(t) for t in np.flatnonzero(closed[1:] != closed[:-1]) + 1]
 
 
@@ -191,6 +199,11 @@ def validate_boundaries(bounds: list[int], length: int, num_subtasks: int, where
 
 def load_source(root: str | Path, task_name: str, spec: TaskSpec) -> SourceLibrary:
     """Read a source dataset and build its segment library (hand annotations win over automatic ones)."""
+    for arm, subtasks in spec.arms.items():
+        for st in subtasks:
+            if st.registration is not None and st.registration not in REGISTRATIONS:
+                raise ValueError(f"task {task_name!r} subtask {arm}/{st.name}: unknown registration "
+                                 f"{st.registration!r}; known: {', '.join(sorted(REGISTRATIONS))}")
     sidecar, episodes = load_episodes(root, task_name)
     annotations = sidecar.get("annotations", {})
     boundaries: dict[str, dict[int, list[int]]] = {}
@@ -209,7 +222,26 @@ def load_source(root: str | Path, task_name: str, spec: TaskSpec) -> SourceLibra
             edges = [0, *bounds, ep.length]
             for i, st in enumerate(subtasks):
                 segments[(arm, i)].append(SourceSegment(ep, arm, i, st, edges[i], edges[i + 1]))
+    check_coordination(spec, segments, root)
     return SourceLibrary(task_name, spec, episodes, boundaries, segments, Path(root))
+
+
+def check_coordination(spec: TaskSpec, segments: dict[tuple[str, int], list[SourceSegment]], root: str | Path) -> None:
+    """Every coordinated pair must overlap in time in every source episode (one-line :class:`DatasetError`).
+
+    The generator aligns a pair in source time, so segments of different lengths are fine; segments that never
+    overlap (the two arms did those subtasks at different times in the demo) cannot run in lockstep.
+    """
+    for c in spec.constraints:
+        if not isinstance(c, Coordination):
+            continue
+        (a, i), (b, j) = c.members
+        for sa, sb in zip(segments[(a, i)], segments[(b, j)], strict=True):
+            if max(sa.start, sb.start) >= min(sa.end, sb.end):
+                raise DatasetError(
+                    f"{root} episode {sa.episode_index}: coordinated subtasks {a}/{sa.spec.name} [{sa.start}, "
+                    f"{sa.end}) and {b}/{sb.spec.name} [{sb.start}, {sb.end}) do not overlap in time (annotate "
+                    f"the boundaries so they do, or drop the Coordination)")
 
 
 def parse_boundaries(text: str) -> dict[int, list[int]]:

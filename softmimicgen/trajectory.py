@@ -1,8 +1,10 @@
 """Waypoint trajectories: interpolation between end-effector poses, settle steps and action noise.
 
-A :class:`Waypoints` is a sequence of absolute end-effector targets (4x4, world, metres) with one gripper command
-(0 open .. 1 closed) per control step. The generator builds one per subtask: an interpolation from the last target to
-the start of the warped source segment, optional fixed (settle) steps, then the warped segment itself.
+A :class:`Waypoints` is a sequence of absolute end-effector targets (4x4, world, metres) with one end-effector
+command per control step: a scalar gripper command (0 open .. 1 closed), stored ``(K,)``, or a vector of width k
+(e.g. the joint targets of a dexterous hand), stored ``(K, k)``. Commands are never warped: a source segment's
+commands are replayed as recorded (DexMimicGen). The generator builds one per subtask: an interpolation from the last
+target to the start of the warped source segment, optional fixed (settle) steps, then the warped segment itself.
 """
 
 from __future__ import annotations
@@ -12,22 +14,63 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
+#: one control step's end-effector command: a float (parallel gripper) or a (k,) vector (e.g. hand joint targets)
+Command = float | np.ndarray
+
+
+def command_array(command: Command | np.ndarray, num_steps: int | None = None) -> np.ndarray:
+    """Commands as ``(K,)`` (width 1) or ``(K, k)``; with ``num_steps`` one command repeated that many times.
+
+    A ``(K, 1)`` array is flattened to ``(K,)`` so scalar grippers keep one layout.
+    """
+    arr = np.asarray(command, float)
+    if num_steps is not None:
+        row = arr.reshape(-1)
+        return np.full(num_steps, row[0]) if row.size == 1 else np.tile(row, (num_steps, 1))
+    if arr.ndim == 2 and arr.shape[1] == 1:
+        return arr.reshape(-1)
+    if arr.ndim not in (1, 2):
+        raise ValueError(f"commands must have shape (K,) or (K, k), got {arr.shape}")
+    return arr
+
 
 @dataclass
 class Waypoints:
-    poses: np.ndarray  # (K,4,4) world
-    gripper: np.ndarray  # (K,)
+    """Absolute end-effector targets and commands, one per control step.
+
+    Attributes:
+        poses: (K, 4, 4) targets, world frame, metres.
+        gripper: (K,) scalar commands (0 open .. 1 closed) or (K, k) command vectors of width k.
+    """
+
+    poses: np.ndarray
+    gripper: np.ndarray
 
     def __post_init__(self) -> None:
         self.poses = np.asarray(self.poses, float).reshape(-1, 4, 4)
-        self.gripper = np.asarray(self.gripper, float).reshape(-1)
+        self.gripper = command_array(self.gripper)
         if len(self.poses) != len(self.gripper):
             raise ValueError(f"{len(self.poses)} poses but {len(self.gripper)} gripper commands")
 
     def __len__(self) -> int:
         return len(self.poses)
 
+    @property
+    def width(self) -> int:
+        """Command width k (1 for a scalar gripper)."""
+        return 1 if self.gripper.ndim == 1 else int(self.gripper.shape[1])
+
+    def command(self, i: int) -> Command:
+        """Step ``i``'s command: a float for width 1, else a (k,) copy."""
+        return float(self.gripper[i]) if self.gripper.ndim == 1 else self.gripper[i].copy()
+
     def then(self, other: Waypoints) -> Waypoints:
+        if len(self) == 0:
+            return other
+        if len(other) == 0:
+            return self
+        if self.width != other.width:
+            raise ValueError(f"cannot join commands of width {self.width} and {other.width}")
         return Waypoints(np.concatenate([self.poses, other.poses]), np.concatenate([self.gripper, other.gripper]))
 
     @staticmethod
@@ -50,15 +93,16 @@ def interpolate_poses(start: np.ndarray, end: np.ndarray, num_steps: int) -> np.
     return out
 
 
-def interpolation(start: np.ndarray, end: np.ndarray, gripper: float, num_steps: int) -> Waypoints:
-    """Move from ``start`` to ``end`` in ``num_steps`` steps holding the gripper command."""
+def interpolation(start: np.ndarray, end: np.ndarray, gripper: Command, num_steps: int) -> Waypoints:
+    """Move from ``start`` to ``end`` in ``num_steps`` steps holding the command ``gripper`` (float or (k,))."""
     poses = interpolate_poses(start, end, num_steps)
-    return Waypoints(poses, np.full(len(poses), gripper))
+    return Waypoints(poses, command_array(gripper, len(poses)))
 
 
-def hold(pose: np.ndarray, gripper: float, num_steps: int) -> Waypoints:
-    """Stay at ``pose`` for ``num_steps`` steps."""
-    return Waypoints(np.tile(pose, (max(num_steps, 0), 1, 1)), np.full(max(num_steps, 0), gripper))
+def hold(pose: np.ndarray, gripper: Command, num_steps: int) -> Waypoints:
+    """Stay at ``pose`` for ``num_steps`` steps holding the command ``gripper`` (float or (k,))."""
+    n = max(num_steps, 0)
+    return Waypoints(np.tile(pose, (n, 1, 1)), command_array(gripper, n))
 
 
 def add_action_noise(wp: Waypoints, std: float, rng: np.random.Generator) -> Waypoints:
