@@ -121,3 +121,99 @@ def test_interpolation_steps_respect_speed_limits():
     c = np.eye(4)
     c[:3, :3] = Rotation.from_euler("z", 1.6).as_matrix()  # 1.6 rad at 1.6 rad/s -> 20 steps
     assert interpolation_steps(a, c, 5, 20, 0.4, 1.6) == 20
+
+
+# --------------------------------------------------------------------------------------------------------------
+# end-effector commands of any width (hand joint targets): carried and replayed unwarped
+# --------------------------------------------------------------------------------------------------------------
+def test_waypoints_carry_commands_of_any_width():
+    from softmimicgen.trajectory import hold, interpolation
+
+    hand = np.array([0.1, 0.5, 0.9])
+    wp = interpolation(np.eye(4), np.eye(4), hand, 3).then(hold(np.eye(4), hand * 2, 2))
+    assert wp.gripper.shape == (5, 3) and wp.width == 3
+    np.testing.assert_array_equal(wp.gripper[:3], np.tile(hand, (3, 1)))
+    step = wp.command(4)
+    np.testing.assert_array_equal(step, hand * 2)
+    step[0] = 7.0
+    assert wp.gripper[4, 0] == 0.2  # a copy
+    assert Waypoints.empty().then(wp) is wp
+    scalar = interpolation(np.eye(4), np.eye(4), 1.0, 2)
+    assert scalar.gripper.shape == (2,) and isinstance(scalar.command(0), float)
+    assert Waypoints(np.tile(np.eye(4), (2, 1, 1)), np.ones((2, 1))).gripper.shape == (2,)  # (K, 1) -> (K,)
+    with pytest.raises(ValueError, match="width 3 and 1"):
+        wp.then(scalar)
+    noisy = add_action_noise(wp, 0.01, np.random.default_rng(0))
+    np.testing.assert_array_equal(noisy.gripper, wp.gripper)  # noise moves poses, never commands
+
+
+def test_source_commands_keep_their_width():
+    from softmimicgen.source import _commands, gripper_changes
+
+    assert _commands(np.ones((5, 1))).shape == (5,)
+    assert _commands(np.ones((5, 7))).shape == (5, 7)
+    hand = np.zeros((6, 4))
+    hand[3:, 0] = 1.0  # first component closes at frame 3
+    assert gripper_changes(hand) == [3]
+
+
+def test_grasp_monitor_asks_the_env_what_closed_means():
+    from softmimicgen.generator import GRASP_MISSED, GraspMonitor
+
+    class Hand:
+        def command_closure(self, arm, command):
+            return float(np.mean(command))  # a hand is closed when its fingers are, on average
+
+        def is_grasping(self, arm):
+            return False
+
+    mon = GraspMonitor(("left", "right"), patience=2)
+    half_open = {"left": np.array([1.0, 0.0, 0.0]), "right": np.zeros(3)}  # first finger alone does not close
+    assert all(mon.update(Hand(), half_open) is None for _ in range(5))
+    closed = {"left": np.array([1.0, 0.9, 0.8]), "right": np.zeros(3)}
+    results = [mon.update(Hand(), closed) for _ in range(3)]
+    assert results == [None, None, (GRASP_MISSED, "left")]
+
+
+def test_wide_commands_are_replayed_unwarped_in_an_attempt():
+    """A one-arm toy with a 3-wide hand command: the generated episode plays the source segment's commands as
+    recorded, while the poses are moved by the (rigid) registration."""
+    from softmimicgen.sim.tasks.toy_reach import ToyReachTask
+
+    from softmimicgen.config import GenerationConfig as Config
+    from softmimicgen.generator import run_attempt
+    from softmimicgen.source import SourceLibrary
+
+    class HandReach(ToyReachTask):
+        sent: list
+
+        def gripper(self, arm):
+            return np.zeros(3)
+
+        def target_to_action(self, targets, grippers):
+            self.sent.append(np.array(grippers["arm"]))
+            return super().target_to_action(targets, {"arm": float(np.max(grippers["arm"]))})
+
+        def command_closure(self, arm, command):
+            return float(np.max(command))
+
+    env = HandReach()
+    env.sent = []
+    env.reset(123, "source")
+    src_goal = env.object_pose("goal")
+    t = 12
+    poses = np.tile(np.eye(4), (t, 1, 1))
+    poses[:, :3, 3] = np.linspace(env.eef_pose("arm")[:3, 3], src_goal[:3, 3], t)
+    hand = np.linspace(0.0, 1.0, t)[:, None] * np.array([1.0, 0.5, 0.25])
+    spec = env.task_spec.subtasks("arm")[0]
+    ep = SourceEpisode(0, {"arm": poses}, {"arm": poses}, {"arm": hand}, {"goal": np.repeat(src_goal[None, :3, 3],
+                       t, 0)[:, None]}, {"goal": np.tile(src_goal, (t, 1, 1))}, {"reached": np.zeros(t, bool)})
+    lib = SourceLibrary("toy_reach", env.task_spec, [ep], {"arm": {0: []}},
+                        {("arm", 0): [SourceSegment(ep, "arm", 0, spec, 0, t)]}, None)
+    cfg = Config(task="toy_reach", cameras=False, offsets=False, settle_steps=0)
+    res = run_attempt(env, lib, cfg, 0)
+    assert res.subtasks[0].registration == "rigid"  # soft=False subtask in soft mode
+    np.testing.assert_array_equal(np.stack(env.sent[-t:]), hand)  # replayed as recorded
+    now_goal = env.object_pose("goal")[:3, 3]
+    assert np.linalg.norm(now_goal - src_goal[:3, 3]) > 0.01  # a new scene ...
+    np.testing.assert_allclose(res.frames[-1]["action"][:3], now_goal, atol=1e-6)  # ... reached through the warp
