@@ -12,7 +12,8 @@ Besides LeRobot's own files, a SoftMimicGen dataset carries two sidecars in ``me
 Datagen features (read by the generator, ignored by policies because they are not ``observation.*``):
 
 * ``datagen.eef_pose.<arm>`` / ``datagen.target_pose.<arm>``: float32 (16,), 4x4 world pose, row-major.
-* ``datagen.gripper_command.<arm>``: float32 (1,), 0 open .. 1 closed.
+* ``datagen.gripper_command.<arm>``: float32 (k,), the end-effector command (a gripper: k = 1, 0 open .. 1 closed;
+  a hand: its k finger joint targets, radians).
 * ``datagen.nodes.<object>``: float32 (3N,), registration nodes in world metres, flattened row-major (N,3).
 * ``datagen.object_pose.<object>``: float32 (16,), object frame (4x4, world).
 * ``datagen.signals``: float32 (K,), the subtask signals (0/1) in ``meta/softmimicgen.json["signals"]`` order.
@@ -144,7 +145,7 @@ def datagen_features(env) -> dict[str, dict[str, Any]]:
     for arm in env.arms:
         feats[f"{DATAGEN_PREFIX}eef_pose.{arm}"] = _vec(16)
         feats[f"{DATAGEN_PREFIX}target_pose.{arm}"] = _vec(16)
-        feats[f"{DATAGEN_PREFIX}gripper_command.{arm}"] = _vec(1)
+        feats[f"{DATAGEN_PREFIX}gripper_command.{arm}"] = _vec(np.atleast_1d(env.gripper(arm)).shape[0])
     for obj in env.objects:
         n = len(env.object_nodes(obj))
         feats[f"{DATAGEN_PREFIX}nodes.{obj}"] = _vec(3 * n)
@@ -163,13 +164,13 @@ def dataset_features(env, with_datagen: bool = True) -> dict[str, dict[str, Any]
     return feats
 
 
-def datagen_frame(env, targets: dict[str, np.ndarray], grippers: dict[str, float], scene_seed: int) -> dict:
+def datagen_frame(env, targets: dict[str, np.ndarray], grippers: dict[str, Any], scene_seed: int) -> dict:
     """The datagen part of one frame, read from ``env`` before the action is applied."""
     frame: dict[str, np.ndarray] = {}
     for arm in env.arms:
         frame[f"{DATAGEN_PREFIX}eef_pose.{arm}"] = np.asarray(env.eef_pose(arm), np.float32).reshape(16)
         frame[f"{DATAGEN_PREFIX}target_pose.{arm}"] = np.asarray(targets[arm], np.float32).reshape(16)
-        frame[f"{DATAGEN_PREFIX}gripper_command.{arm}"] = np.array([grippers[arm]], np.float32)
+        frame[f"{DATAGEN_PREFIX}gripper_command.{arm}"] = np.atleast_1d(np.asarray(grippers[arm], np.float32))
     for obj in env.objects:
         frame[f"{DATAGEN_PREFIX}nodes.{obj}"] = np.asarray(env.object_nodes(obj), np.float32).reshape(-1)
         frame[f"{DATAGEN_PREFIX}object_pose.{obj}"] = np.asarray(env.object_pose(obj), np.float32).reshape(16)
