@@ -269,10 +269,15 @@ def prepare_work(run: RunConfig):
                     _remove(child)
         elif not created:
             try:
-                old = json.loads((work / "run.json").read_text()) if (work / "run.json").is_file() else {}
-            except (json.JSONDecodeError, UnicodeDecodeError):
-                old = {}
-            if {k: old.get(k) for k in ident if k != "version"} != {k: v for k, v in ident.items() if k != "version"}:
+                old = json.loads((work / "run.json").read_text())
+            except (OSError, json.JSONDecodeError, UnicodeDecodeError):
+                old = None  # killed before its run.json was written: nothing in it can be trusted
+            if not isinstance(old, dict):
+                for child in work.iterdir():
+                    if child.name != LOCK_NAME:
+                        _remove(child)
+            elif {k: old.get(k) for k in ident if k != "version"} != {k: v for k, v in ident.items()
+                                                                       if k != "version"}:
                 raise DatasetError(f"{work} holds an unfinished run with different settings (no run is live on it); "
                                    "rerun that command to resume it, or pass --overwrite to discard it")
     except BaseException as e:

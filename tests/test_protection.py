@@ -204,3 +204,15 @@ def test_a_successful_multi_worker_run_is_quiet(source, tmp_path):
         assert noise not in text, text[-3000:]
     assert "--workers=1000 capped at" in res.stderr
     assert "3/" in res.stdout and check_dataset(out)["total_episodes"] == 3
+
+
+def test_a_work_directory_killed_before_its_run_json_is_started_afresh(source, tmp_path, capsys):
+    out = tmp_path / "early"
+    work = work_dir(out)
+    (work / "shards").mkdir(parents=True)
+    (work / ".lock").write_text("12345\n")  # a dead run's lock file: no process holds the lock
+    (work / "shards" / "shard-000000.partial").mkdir()
+    status = main(GEN + ["--workers=0", f"--source={source}", f"--output={out}", "--num_demos=1",
+                         "--max_attempts=2"])
+    assert status == 0, capsys.readouterr().err
+    assert check_dataset(out)["total_episodes"] == 1 and not work.exists()
