@@ -36,6 +36,10 @@ class TowelConfig:
         young: Young's modulus of the bending term, Pa.
         thickness: shell thickness of the bending term, metres.
         friction: sliding friction coefficient.
+        poisson: Poisson ratio of the bending term.
+        contact_solref: flex contact ``solref`` (time constant s, damping ratio); MuJoCo raises a time constant below
+            two timesteps to two timesteps (``refsafe``).
+        rgba: colour.
     """
 
     count: int = 10
@@ -48,10 +52,22 @@ class TowelConfig:
     thickness: float = 1e-3
     friction: float = 0.8
     rgba: tuple[float, float, float, float] = (0.2, 0.45, 0.85, 1.0)
+    poisson: float = 0.3
+    contact_solref: tuple[float, float] = (0.005, 1.0)
 
     @property
     def spacing(self) -> float:
         return self.size / (self.count - 1)
+
+
+#: The measured-cloth material of the YAM towel task (robosuite's MuJoCo YAM towel station, parameters fitted in a
+#: sim-to-real cloth benchmark: 15 x 15 flexcomp, Young 85242 Pa, Poisson 0.403, thickness 0.5 mm, bending only
+#: (in-plane stretch is held by the edge equalities), contact solref 3 ms, radius 4 mm) on a 0.28 m towel. Mass 50 g
+#: (a 0.28 m cotton hand towel at ~600 g/m^2, instead of the station's 1 kg: a heavier one only loads the corner
+#: attachments more). Needs ``integrator="discrete"``.
+REALISTIC_TOWEL = TowelConfig(count=15, size=0.28, mass=0.05, radius=0.004, selfcollide="none", bending=True,
+                              young=85242.0, poisson=0.403, thickness=0.0005, friction=0.8,
+                              contact_solref=(0.003, 1.0), rgba=(0.85, 0.55, 0.2, 1.0))
 
 
 def grid_index(ix: int, iy: int, count: int) -> int:
@@ -110,9 +126,11 @@ class Towel(SceneObject):
         c = self.config
         sp = c.spacing
         rgba = " ".join(str(v) for v in c.rgba)
+        solref = " ".join(str(v) for v in c.contact_solref)
         elastic = ""
         if c.bending:
-            elastic = f'<elasticity young="{c.young}" poisson="0.3" thickness="{c.thickness}" elastic2d="bend"/>'
+            elastic = (f'<elasticity young="{c.young}" poisson="{c.poisson}" thickness="{c.thickness}" '
+                       'elastic2d="bend"/>')
         return f"""
     <body name="{self.name}_root" pos="0.5 0 {c.radius}">
       <flexcomp name="{self.name}" type="grid" dim="2" count="{c.count} {c.count} 1" spacing="{sp} {sp} {sp}"
@@ -120,7 +138,7 @@ class Towel(SceneObject):
         <edge equality="true"/>
         {elastic}
         <contact selfcollide="{c.selfcollide}" condim="3" friction="{c.friction} 0.005 0.0001"
-          contype="{CONTACT_DEFORMABLE}" conaffinity="{CONTACT_DEFORMABLE}" solref="0.005 1"
+          contype="{CONTACT_DEFORMABLE}" conaffinity="{CONTACT_DEFORMABLE}" solref="{solref}"
           solimp="0.95 0.99 0.0001"/>
       </flexcomp>
     </body>"""

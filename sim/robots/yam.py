@@ -43,6 +43,7 @@ import numpy as np
 from ..arena import CONTACT_DEFORMABLE, CONTACT_RIGID, CONTACT_ROBOT
 from ..cameras import view_quat
 from .base import EndEffectorSpec, ParallelGripper, RobotDescription
+from .panda import MenagerieModelMissing
 
 MENAGERIE_NAME = "i2rt_yam"
 MENAGERIE_ENTRY = "yam"
@@ -80,10 +81,6 @@ class YamNames:
 
 
 YAM = YamNames()
-
-
-class MenagerieModelMissing(RuntimeError):
-    """The YAM model could not be found or downloaded."""
 
 
 def load_yam_spec() -> mujoco.MjSpec:
