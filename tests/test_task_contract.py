@@ -160,6 +160,19 @@ def test_gymnasium_checker(name):
 
 
 @pytest.mark.parametrize("name", TASKS)
+def test_gym_id_makes_the_task(name):
+    import gymnasium as gym
+    import softmimicgen.sim.envs  # noqa: F401 - registers the ids
+    from softmimicgen.sim.envs.gym_env import gym_id
+
+    _env(name)  # skips when the robot model is missing
+    env = gym.make(gym_id(name), cameras=())
+    obs, _ = env.reset(seed=0)
+    assert obs["agent_pos"].shape == tuple(_env(name).features["observation.state"]["shape"])
+    env.close()
+
+
+@pytest.mark.parametrize("name", TASKS)
 def test_source_demo_records_as_a_dataset(name, tmp_path):
     from softmimicgen.recording import record_source
     from softmimicgen.source import load_source

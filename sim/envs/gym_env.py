@@ -20,17 +20,18 @@ import numpy as np
 from gymnasium import spaces
 
 from ..base import DISTRIBUTIONS, TaskEnv
+from ..registry import TASKS
 
 IMAGE_PREFIX = "observation.images."
 
-#: task registry name -> gym id (registered at import of ``softmimicgen.sim.envs``)
-GYM_IDS: dict[str, str] = {
-    "franka_rope": "softmimicgen/FrankaRope-v0",
-    "franka_towel": "softmimicgen/FrankaTowel-v0",
-    "franka_jenga": "softmimicgen/FrankaJenga-v0",
-    "franka_cube_stack": "softmimicgen/FrankaCubeStack-v0",
-    "toy_reach": "softmimicgen/ToyReach-v0",
-}
+def gym_id(task: str) -> str:
+    """The gym id of a registered task: ``"franka_cube_stack"`` -> ``"softmimicgen/FrankaCubeStack-v0"``."""
+    return "softmimicgen/" + "".join(part.capitalize() for part in task.split("_")) + "-v0"
+
+
+#: task registry name -> gym id, one per task module in ``sim/tasks`` (registered at import of
+#: ``softmimicgen.sim.envs``)
+GYM_IDS: dict[str, str] = {task: gym_id(task) for task in TASKS}
 #: generic id: ``gym.make(GENERIC_GYM_ID, task="<registered task name>")``
 GENERIC_GYM_ID = "softmimicgen/Task-v0"
 
