@@ -52,6 +52,16 @@ class DatasetError(ValueError):
     """A dataset on disk is missing, incomplete, corrupt, or not what was asked for (one-line message)."""
 
 
+def quiet_libav() -> None:
+    """Only errors from FFmpeg itself: LeRobot restores libav's default log callback, which prints a note
+    ("Starting second pass: moving the moov atom ...") for every mp4 it closes."""
+    import av
+
+    av.logging.set_level(av.logging.ERROR)
+    if hasattr(av.logging, "set_libav_level"):
+        av.logging.set_libav_level(av.logging.ERROR)
+
+
 @contextlib.contextmanager
 def quiet_lerobot() -> Iterator[None]:
     """Run LeRobot's dataset tools without their progress bars and import notes on stderr.
@@ -60,6 +70,7 @@ def quiet_lerobot() -> Iterator[None]:
     ``LeRobotDataset`` load logs a multi-page torchcodec traceback when system FFmpeg is missing (we decode with pyav
     anyway). A successful run shows our progress bar and summary only; errors still propagate as exceptions.
     """
+    quiet_libav()
     noisy = [logging.getLogger(name) for name in ("lerobot.utils.import_utils", "torchcodec")]
     levels = [lg.level for lg in noisy]
     for lg in noisy:
@@ -270,10 +281,9 @@ class DatasetWriter:
 
     def _dataset(self):
         if self._ds is None:
-            import av
             from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-            av.logging.set_level(av.logging.ERROR)  # libav's per-file "second pass" notes
+            quiet_libav()  # libav's per-file "second pass" notes
 
             self._ds = LeRobotDataset.create(
                 repo_id=self.repo_id,
