@@ -319,7 +319,7 @@ class ComposedTaskEnv(TaskEnv):
             self._commands[arm] = cmd
             d.ctrl[e.cmd_act] = e.command_ctrl(cmd)
             if e.attach is not None:
-                e.attach.update(d, float(cmd[0]))
+                e.attach.update(d, e.command_closure(cmd))
         mujoco.mj_step(m, d, nstep=self.n_substeps)
         mujoco.mj_forward(m, d)
         self._step_count += 1
