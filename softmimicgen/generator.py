@@ -407,15 +407,14 @@ def _label(states: dict[str, _ArmState], ref: SubtaskRef) -> str:
     return f"{ref[0]}/{states[ref[0]].subtasks[ref[1]].name}"
 
 
-def _start(state: _ArmState, queue: Waypoints, record: SubtaskRecord, step: int, spec: TaskSpec,
-           sched: _Scheduler) -> None:
+def _start(state: _ArmState, queue: Waypoints, record: SubtaskRecord, step: int, sched: _Scheduler) -> None:
     """Make ``queue`` the arm's current subtask from control step ``step`` on, with its ``min_time_diff >= 0``
     gates."""
     ref = (record.arm, record.subtask)
     state.current = f"{record.arm}/{record.name}"
     state.queue, state.pos, state.record = queue, 0, record
     record.start_step = step
-    state.gates = [(max(0, len(queue) - c.min_time_diff), c.first) for c in spec.waits_for(ref)
+    state.gates = [(max(0, len(queue) - c.min_time_diff), c.first) for c in sched.spec.waits_for(ref)
                    if c.min_time_diff >= 0 and not sched.ended(c.first)]
     state.next_subtask += 1
 
@@ -425,6 +424,9 @@ def _plan_pair(env, library: SourceLibrary, config: GenerationConfig, registrar:
                rng: np.random.Generator) -> list[SubtaskRecord]:
     """Plan the members of a coordinated pair given in ``arms`` (both, or the late one without synchronised start):
     one source episode and one warp, chosen on ``coord.first``."""
+    for ref in coord.members:
+        if ref[0] in arms:
+            states[ref[0]].current = _label(states, ref)
     if coord not in sched.pair_choices:
         arm, i = coord.first
         spec = config.subtask(states[arm].subtasks[i])
@@ -458,7 +460,7 @@ def _plan_pair(env, library: SourceLibrary, config: GenerationConfig, registrar:
                                registration=choice.registration, scheme=coord.scheme,
                                coordinated_with=_label(states, partner))
         st.segment_pos = len(approach)
-        _start(st, add_action_noise(approach.then(segment), spec.action_noise, rng), record, step, sched.spec, sched)
+        _start(st, add_action_noise(approach.then(segment), spec.action_noise, rng), record, step, sched)
         records.append(record)
     return records
 
@@ -477,7 +479,7 @@ def _plan_ready(env, library: SourceLibrary, config: GenerationConfig, registrar
             st.current = f"{arm}/{st.subtasks[ref[1]].name}"
             queue, record = plan_subtask(env, library, config, registrar, arm, st, rng, sched.episodes())
             sched.chose(record.source_episode)
-            _start(st, queue, record, step, sched.spec, sched)
+            _start(st, queue, record, step, sched)
             records.append(record)
         elif not coord.synchronize_start:
             records += _plan_pair(env, library, config, registrar, states, sched, coord, [arm], step, rng)

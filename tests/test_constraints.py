@@ -210,6 +210,18 @@ def test_coordination_transform_and_translate_move_both_arms_by_one_warp(source)
     assert np.linalg.norm(shifts[0][0]) > 0.01  # D': the cloth moved, so did the pair
 
 
+def test_coordination_without_synchronised_start_shares_the_choice_but_not_the_start(source):
+    env, lib = _setup(source, constraints=(Sequential(("right", 0), ("left", 0)),
+                                           Coordination(("left", 1), ("right", 2), synchronize_start=False)))
+    res = run_attempt(env, lib, GenerationConfig(task=TASK, cameras=False), 0)
+    left, right = _rec(res, "left", 1), _rec(res, "right", 2)
+    assert (left.source_episode, left.registration_cost) == (right.source_episode, right.registration_cost)
+    assert right.registration_s == 0.0 < left.registration_s  # registered once, for the pair's first
+    # the right arm grasped its corner long before the left one did: it starts its lift at once, without waiting
+    assert right.start_step == _rec(res, "right", 1).end_step < left.start_step
+    assert right.segment_step - left.segment_step != right.window[0] - left.window[0]
+
+
 def test_without_coordination_the_lift_is_out_of_step_and_tears_the_cloth(source):
     env, lib = _setup(source, constraints=(Sequential(("right", 0), ("left", 0)),))
     cfg = GenerationConfig(task=TASK, cameras=False)

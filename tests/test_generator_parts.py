@@ -180,7 +180,6 @@ def test_wide_commands_are_replayed_unwarped_in_an_attempt():
     recorded, while the poses are moved by the (rigid) registration."""
     from softmimicgen.sim.tasks.toy_reach import ToyReachTask
 
-    from softmimicgen.config import GenerationConfig as Config
     from softmimicgen.generator import run_attempt
     from softmimicgen.source import SourceLibrary
 
@@ -210,7 +209,7 @@ def test_wide_commands_are_replayed_unwarped_in_an_attempt():
                        t, 0)[:, None]}, {"goal": np.tile(src_goal, (t, 1, 1))}, {"reached": np.zeros(t, bool)})
     lib = SourceLibrary("toy_reach", env.task_spec, [ep], {"arm": {0: []}},
                         {("arm", 0): [SourceSegment(ep, "arm", 0, spec, 0, t)]}, None)
-    cfg = Config(task="toy_reach", cameras=False, offsets=False, settle_steps=0)
+    cfg = GenerationConfig(task="toy_reach", cameras=False, offsets=False, settle_steps=0)
     res = run_attempt(env, lib, cfg, 0)
     assert res.subtasks[0].registration == "rigid"  # soft=False subtask in soft mode
     np.testing.assert_array_equal(np.stack(env.sent[-t:]), hand)  # replayed as recorded
