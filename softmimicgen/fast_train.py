@@ -387,7 +387,6 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
 def run_flags(args: argparse.Namespace) -> list[str]:
     """lerobot-train flags for parsed ``softmimicgen train`` arguments."""
     from softmimicgen.policies.presets import load_preset, policy_flags
-
     from softmimicgen.training import lowdim_input_features
 
     preset_name = args.preset or DEFAULT_PRESETS[args.policy]

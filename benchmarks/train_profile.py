@@ -1,0 +1,156 @@
+"""Where a training step goes: lerobot-train's data path vs the in-memory fast path vs the model alone.
+
+One process, one torch thread, the same policy / optimizer objects for all three measurements:
+
+* ``lerobot``: lerobot-train's loop body with its objects - a ``DataLoader`` (``num_workers=0``) over the
+  ``LeRobotDataset`` with the ``EpisodeAwareSampler`` (timed: ``next(iterator)`` = data loading), the policy
+  preprocessor (timed: processors) and the update (forward, backward, grad clip, Adam step: model);
+* ``fast``: ``softmimicgen.fast_train`` - a batch gathered from the in-memory, pre-normalised tensors, then the
+  same update;
+* ``model``: the update alone, on one fixed batch (the lower bound: what robomimic-style in-memory training costs).
+
+The three are interleaved in rounds (``--rounds`` x ``--steps``) so load from other processes hits all of them
+alike; medians of per-step times are reported, and the end-to-end / model-only ratio of each path.
+
+    MENAGERIE_ROOT=... HF_HUB_OFFLINE=1 OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/train_profile.py \
+        --dataset /tmp/p/gen [--presets bc_rnn_gmm_tiny diffusion_tiny bc_rnn_gmm_lowdim] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import torch  # noqa: E402
+
+from softmimicgen.fast_train import make_trainer, parse_train_config, train_flags  # noqa: E402
+
+
+def lerobot_loader(trainer: Any) -> torch.utils.data.DataLoader:
+    """The DataLoader lerobot-train builds (map-style dataset, EpisodeAwareSampler, num_workers=0)."""
+    from lerobot.datasets import EpisodeAwareSampler
+
+    ds, cfg = trainer.dataset, trainer.cfg
+    sampler = EpisodeAwareSampler(
+        ds.meta.episodes["dataset_from_index"], ds.meta.episodes["dataset_to_index"],
+        episode_indices_to_use=ds.episodes,
+        drop_n_last_frames=getattr(cfg.policy, "drop_n_last_frames", 0), shuffle=True, seed=cfg.seed or 0,
+        absolute_to_relative_idx=ds.absolute_to_relative_idx)
+    return torch.utils.data.DataLoader(ds, batch_size=cfg.batch_size, sampler=sampler, num_workers=0, drop_last=False)
+
+
+def cycle(loader: Any):
+    while True:
+        yield from loader
+
+
+def profile_preset(preset: str, dataset: Path, rounds: int, steps: int, work: Path) -> dict[str, Any]:
+    from softmimicgen.policies.presets import policy_flags
+
+    from softmimicgen.training import lowdim_input_features
+
+    flags = policy_flags(preset, overrides={"input_features": lowdim_input_features(dataset)})
+    cfg = parse_train_config(train_flags(dataset, flags, steps=10**6, seed=0, output_dir=work / preset))
+    trainer = make_trainer(cfg)
+    it = cycle(lerobot_loader(trainer))
+    fixed = trainer.next_batch()
+    t: dict[str, list[float]] = {k: [] for k in ("lr_data", "lr_proc", "lr_model", "fast_data", "fast_model",
+                                                 "model")}
+
+    def timed(fn, *a):
+        t0 = time.perf_counter()
+        out = fn(*a)
+        return out, time.perf_counter() - t0
+
+    cpu: dict[str, list[float]] = {"fast": [], "model": []}
+    trainer.update(fixed)  # warm-up
+    for _ in range(rounds):
+        for _ in range(steps):
+            raw, dt = timed(next, it)
+            t["lr_data"].append(dt)
+            batch, dt = timed(trainer.preprocessor, raw)
+            t["lr_proc"].append(dt)
+            t["lr_model"].append(timed(trainer.update, batch)[1])
+        for _ in range(steps):
+            batch, dt = timed(trainer.next_batch)
+            t["fast_data"].append(dt)
+            t["fast_model"].append(timed(trainer.update, batch)[1])
+        for _ in range(steps):
+            t["model"].append(timed(trainer.update, fixed)[1])
+        c0 = time.process_time()  # CPU time of this process: one core's work, whatever the load
+        for _ in range(steps):
+            trainer.update(trainer.next_batch())
+        cpu["fast"].append((time.process_time() - c0) / steps)
+        c0 = time.process_time()
+        for _ in range(steps):
+            trainer.update(fixed)
+        cpu["model"].append((time.process_time() - c0) / steps)
+    med = {k: 1e3 * statistics.median(v) for k, v in t.items()}
+    lr_step = med["lr_data"] + med["lr_proc"] + med["lr_model"]
+    fast_step = med["fast_data"] + med["fast_model"]
+    return {
+        "preset": preset, "batch_size": cfg.batch_size, "frames": trainer.frames.num_frames,
+        "params_M": sum(p.numel() for p in trainer.policy.parameters()) / 1e6, "ms": med,
+        "lerobot_step_ms": lr_step, "fast_step_ms": fast_step, "model_step_ms": med["model"],
+        "lerobot_steps_per_s": 1e3 / lr_step, "fast_steps_per_s": 1e3 / fast_step,
+        "model_steps_per_s": 1e3 / med["model"],
+        "lerobot_ratio": lr_step / med["model"], "fast_ratio": fast_step / med["model"],
+        "data_share_lerobot": (med["lr_data"] + med["lr_proc"]) / lr_step,
+        "data_share_fast": med["fast_data"] / fast_step,
+        "cpu_fast_steps_per_s": 1 / statistics.median(cpu["fast"]),
+        "cpu_model_steps_per_s": 1 / statistics.median(cpu["model"]), "load": os.getloadavg()[0],
+    }
+
+
+def markdown(rows: list[dict[str, Any]], dataset: str) -> str:
+    lines = [f"Dataset `{dataset}`; medians of wall-clock ms per step (steps/s in brackets); 'CPU-time steps/s' "
+             "counts this process's CPU time only (one core's throughput without the other load); load average "
+             "at the end of each row.", "",
+             "| preset | batch | lerobot: data loading | processors | model | step (steps/s) | fast: data | model "
+             "| step (steps/s) | model only (steps/s) | lerobot / model | fast / model | fast, CPU-time steps/s "
+             "| load |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        m = r["ms"]
+        lines.append(
+            f"| {r['preset']} | {r['batch_size']} | {m['lr_data']:.2f} | {m['lr_proc']:.2f} | {m['lr_model']:.2f} | "
+            f"{r['lerobot_step_ms']:.2f} ({r['lerobot_steps_per_s']:.1f}) | {m['fast_data']:.2f} | "
+            f"{m['fast_model']:.2f} | {r['fast_step_ms']:.2f} ({r['fast_steps_per_s']:.1f}) | "
+            f"{r['model_step_ms']:.2f} ({r['model_steps_per_s']:.1f}) | {r['lerobot_ratio']:.2f}x | "
+            f"{r['fast_ratio']:.2f}x | {r['cpu_fast_steps_per_s']:.0f} | {r['load']:.1f} |")
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--dataset", required=True, type=Path)
+    p.add_argument("--presets", nargs="+", default=["bc_rnn_gmm_tiny", "diffusion_tiny"])
+    p.add_argument("--rounds", type=int, default=5)
+    p.add_argument("--steps", type=int, default=20, help="steps per path per round")
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--json", default=None)
+    args = p.parse_args()
+    torch.set_num_threads(args.threads)
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for preset in args.presets:
+            steps = args.steps if "lowdim" not in preset else max(2, args.steps // 4)
+            rows.append(profile_preset(preset, args.dataset, args.rounds, steps, Path(tmp)))
+            print(json.dumps(rows[-1]), flush=True)
+    print(f"\ntorch {torch.__version__}, {torch.get_num_threads()} thread(s)\n")
+    print(markdown(rows, str(args.dataset)))
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=2))
+
+
+if __name__ == "__main__":
+    main()
