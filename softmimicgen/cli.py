@@ -68,6 +68,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--cameras", type=_bool, default=True)
     r.add_argument("--image_size", type=int, default=84)
+    r.add_argument("--action_space", choices=("eef", "joint"), default="eef",
+                   help="eef: absolute end-effector poses (default); joint: the IK's joint-position targets")
     r.add_argument("--overwrite", action="store_true")
 
     a = sub.add_parser("annotate", help="store hand-given subtask boundaries with a source dataset")
@@ -212,7 +214,7 @@ def cmd_record(args: argparse.Namespace) -> int:
     from softmimicgen.recording import record_source
 
     res = record_source(args.task, args.output, num_demos=args.num_demos, seed=args.seed, cameras=args.cameras,
-                        image_size=args.image_size, overwrite=args.overwrite)
+                        image_size=args.image_size, overwrite=args.overwrite, action_space=args.action_space)
     skipped = f" (skipped failed seeds {res.failed_seeds})" if res.failed_seeds else ""
     print(f"recorded {res.num_demos} source demos of {args.task} in {res.wall_s:.1f} s -> {res.output}{skipped}")
     return 0

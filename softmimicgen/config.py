@@ -26,6 +26,7 @@ if TYPE_CHECKING:
 
 MODES = ("soft", "soft-rpm", "mimicgen")
 DISTRIBUTIONS = ("source", "target")
+ACTION_SPACES = ("eef", "joint")
 PRESET_DIR = Path(__file__).resolve().parent / "presets"
 
 
@@ -131,6 +132,7 @@ class GenerationConfig:
     grasp_patience: int = 10  # steps after a close command by which the env must report a grasp
     max_condition: float = 10.0  # reject warps whose Jacobian condition number exceeds this
     rpm_points: int = 200  # point-cloud size in soft-rpm mode
+    action_space: str = "eef"  # eef (absolute end-effector poses) | joint (the IK's joint-position targets)
     registration: RegistrationConfig = field(default_factory=RegistrationConfig)  # fit settings per kind
 
     def __post_init__(self) -> None:
@@ -170,6 +172,8 @@ class GenerationConfig:
         _integer(self.grasp_patience, "grasp_patience", 1)
         _finite(self.max_condition, "max_condition", 1.0)
         _integer(self.rpm_points, "rpm_points", 4)
+        if self.action_space not in ACTION_SPACES:
+            raise ConfigError(f"--action_space must be one of {', '.join(ACTION_SPACES)}, got {self.action_space!r}")
         self._validate_registration()
 
     def _validate_registration(self) -> None:
@@ -187,6 +191,11 @@ class GenerationConfig:
                 settings_cls(**values)
             except (ValueError, TypeError) as e:
                 raise ConfigError(f"--registration.{kind}: {e}") from e
+
+    def env_kwargs(self) -> dict[str, Any]:
+        """Task-constructor arguments of this config besides cameras: ``task_kwargs`` and the action space."""
+        extra = {"action_space": self.action_space} if self.action_space != "eef" else {}
+        return {**self.task_kwargs, **extra}
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -47,11 +47,14 @@ def record_source(
     overwrite: bool = False,
     max_tries_factor: int = 3,
     show_progress: bool = True,
+    action_space: str = "eef",
 ) -> RecordResult:
     """Record ``num_demos`` successful scripted demonstrations in the source distribution D.
 
     Scene seeds are ``seed, seed + 1, ...``; a demonstration that fails its task is skipped (and reported), up to
     ``max_tries_factor * num_demos`` tries. Writes a LeRobotDataset with datagen features at ``output``.
+    ``action_space="joint"`` records the joint-position targets the IK produced as ``action`` (what real robot
+    datasets carry) instead of absolute end-effector poses; the datagen features are the same either way.
     """
     from softmimicgen.datasets import DatasetError, check_output_location
     from softmimicgen.sim.registry import make_task
@@ -60,11 +63,17 @@ def record_source(
         raise ValueError(f"--num_demos must be an integer >= 1, got {num_demos!r}")
     if isinstance(image_size, bool) or not isinstance(image_size, int) or image_size < 1:
         raise ValueError(f"--image_size must be an integer >= 1 (pixels), got {image_size!r}")
+    if action_space not in ("eef", "joint"):
+        raise ValueError(f"--action_space must be eef or joint, got {action_space!r}")
     output = Path(output)
     check_output_location(output)
     if output.exists() and not overwrite:  # before building the task: refusals are instant
         raise DatasetError(f"output {output} already exists (pass --overwrite to replace it)")
-    env = make_task(task, **camera_kwargs(cameras, image_size))
+    extra = {"action_space": action_space} if action_space != "eef" else {}
+    try:
+        env = make_task(task, **camera_kwargs(cameras, image_size), **extra)
+    except TypeError as e:
+        raise ValueError(f"--action_space={action_space}: task {task!r} has no joint action space") from e
     t0 = time.perf_counter()
     seeds: list[int] = []
     failed: list[int] = []

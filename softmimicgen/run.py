@@ -141,7 +141,7 @@ def _worker_context(job: ShardJob):
         if "env" in _CONTEXT:
             _CONTEXT["env"].close()
         cfg = job.generation
-        env = make_task(cfg.task, **camera_kwargs(cfg.cameras, cfg.image_size), **cfg.task_kwargs)
+        env = make_task(cfg.task, **camera_kwargs(cfg.cameras, cfg.image_size), **cfg.env_kwargs())
         library = load_source(job.source, cfg.task, env.task_spec)
         _CONTEXT.update(key=key, env=env, library=library, registrar=Registrar(cfg))
     return _CONTEXT["env"], _CONTEXT["library"], _CONTEXT["registrar"]
@@ -339,7 +339,7 @@ def check_task_kwargs(task: str, kwargs: dict[str, Any]) -> None:
     """Refuse ``--task_kwargs`` keys the task's constructor does not take (and those ``generate`` sets itself)."""
     from softmimicgen.sim.registry import task_class
 
-    own = {"cameras": "--cameras", "image_size": "--image_size"}
+    own = {"cameras": "--cameras", "image_size": "--image_size", "action_space": "--action_space"}
     for key, flag in own.items():
         if key in kwargs:
             raise ConfigError(f"--task_kwargs: {key!r} is set by {flag}, not by --task_kwargs")
@@ -393,6 +393,12 @@ def validate_run(run: RunConfig) -> None:
         probe = make_task(cfg.task, cameras=(), **cfg.task_kwargs)
     except TypeError as e:
         raise ConfigError(f"--task_kwargs rejected by task {cfg.task!r}: {e}") from e
+    if cfg.action_space != "eef":
+        probe.close()
+        try:
+            probe = make_task(cfg.task, cameras=(), **cfg.env_kwargs())
+        except TypeError as e:
+            raise ConfigError(f"--action_space={cfg.action_space}: task {cfg.task!r} has no joint action space") from e
     try:
         library = load_source(run.source, cfg.task, probe.task_spec)
     finally:
