@@ -35,6 +35,11 @@ class Thread(Rope):
     def __init__(self, name: str = "thread", config: RopeConfig | None = None) -> None:
         super().__init__(name, config or THREAD_CONFIG)
 
+    def mjcf(self) -> str:
+        """The rope's fragment with millimetre contact settings: impedance 0.95-0.99 over 0.1 mm (the default 1 mm
+        width lets the 0.5 mm thread sink ~0.4 mm into the table while it is dragged; now < 0.15 mm)."""
+        return super().mjcf().replace('selfcollide="none"', 'selfcollide="none" solimp="0.95 0.99 0.0001"')
+
     def tangent(self, data: mujoco.MjData, index: int) -> np.ndarray:
         """Unit direction (3,) of the thread at vertex ``index``, pointing towards the tip (vertex 0)."""
         p = self.nodes(data)
