@@ -85,3 +85,27 @@ def test_collision_masks_and_home_pose():
     # gains raised and damped
     kp = model.actuator_gainprm[model.actuator("joint2").id, 0]
     assert kp > 100 and model.actuator_biasprm[model.actuator("joint2").id, 2] < 0
+
+
+def test_yam_towel_fails_while_a_corner_is_still_held():
+    """The fold is judged on the towel and both hands: a folded towel still hanging from a gripper is a failure."""
+    from softmimicgen.sim.registry import make_task
+
+    env = make_task("yam_towel", cameras=())
+    assert env.arms == ("left", "right") and env.towel.count >= 15
+    env.reset(0, "source")
+    assert env.failure_reason() == "not_folded"
+    demo = env.make_demonstrator(0)
+    steps, held = 0, None
+    while (action := demo(env)) is not None:
+        steps += 1
+        targets, commands = env.action_to_target(action)
+        if steps == 86:  # the corners are laid down; the left hand now stays closed where it is
+            held = targets["left"]
+        if held is not None:
+            targets["left"], commands["left"] = held, 1.0
+            action = env.target_to_action(targets, commands)
+        env.step(action)
+    assert env.attached_body("left") is not None and env.attached_body("right") is None
+    assert env.mirror_distance() < env.fold_threshold
+    assert env.failure_reason() == "left_still_grasped"

@@ -28,11 +28,12 @@ Success (checked at the final step, after the demonstrator's hold):
 * both arms retracted: each grasp site at least ``RETRACT_HEIGHT`` (0.10 m) above the table and 5 cm above the
   highest towel vertex.
 
-Physics choices (see ``docs/benchmarks.md`` for the numbers): integrator ``discrete`` (needed by the bending
-elasticity), timestep 2.5 ms (20 substeps at 20 Hz; MuJoCo raises the 3 ms contact time constant to 2 timesteps =
-5 ms), the CG solver at tolerance 1e-6 (the Newton solver's factorisation of the 700-dof towel made a fold ~1.8x
-slower), towel self-collision off (on, the folded towel's layer contacts made the scene ~5x slower; the folded layers
-then rest in one plane).
+Physics choices (measured on the scripted fold, one core): integrator ``discrete`` (needed by the bending
+elasticity); timestep 2.5 ms (20 substeps at 20 Hz; MuJoCo raises the towel's 3 ms contact time constant to two
+timesteps, 5 ms; 2 ms ran 0.85x as fast); the CG solver at tolerance 1e-5 (MuJoCo's default Newton at 1e-8 ran the
+fold at about half the speed: it factorises the 700-dof towel's constraint Hessian every step; the mirror distance and
+edge strains came out the same); towel self-collision off (on, the folded layers' contacts made the fold ~6x slower,
+far below real time; the folded layers then rest in one plane, so a clean fold reads ~1 mm).
 """
 
 from __future__ import annotations
@@ -60,8 +61,8 @@ HOME_YAW = {"left": -0.6, "right": 0.6}
 #: the grasp sites must end at least this high above the table (metres)
 RETRACT_HEIGHT = 0.10
 #: scene camera (world, metres): behind the far edge of the table, looking back at the towel and both arms
-SCENE_EYE = (0.95, 0.0, 0.75)
-SCENE_TARGET = (0.15, 0.0, 0.02)
+SCENE_EYE = (0.85, 0.0, 0.95)
+SCENE_TARGET = (0.1, 0.0, 0.1)
 
 
 def _subtasks(arm: str) -> tuple[SubtaskSpec, ...]:
@@ -75,7 +76,10 @@ def _subtasks(arm: str) -> tuple[SubtaskSpec, ...]:
 
 @register_task("yam_towel")
 class YamTowelTask(ComposedTaskEnv):
-    """Bimanual towel fold with two YAMs. Objects: ``"towel"`` (225 nodes, flat grid index ``ix * 15 + iy``)."""
+    """Bimanual towel fold with two YAMs. Objects: ``"towel"`` (225 nodes, flat grid index ``ix * 15 + iy``).
+
+    Cameras: ``"scene"``, ``"left_wrist"``, ``"right_wrist"``; ``"wrist"`` in ``cameras`` stands for both wrist
+    cameras (so callers written for one arm, ``cameras=("scene", "wrist")``, record all three)."""
 
     name = "yam_towel"
     integrator = "discrete"
@@ -91,7 +95,10 @@ class YamTowelTask(ComposedTaskEnv):
         self.fold_threshold = float(fold_threshold)
         self.target_scale_range = (float(target_scale_range[0]), float(target_scale_range[1]))
         self._towel_config = towel or REALISTIC_TOWEL
-        super().__init__(**kwargs)
+        cameras = tuple(kwargs.pop("cameras", ("scene", "wrist")))
+        # "wrist" (what single-arm callers such as record-source ask for) means every arm's wrist camera
+        cameras = tuple(c for cam in cameras for c in ((f"{a}_wrist" for a in ARMS) if cam == "wrist" else (cam,)))
+        super().__init__(cameras=cameras, **kwargs)
         self.towel: Towel = self._objects["towel"]
         n = self.towel.count
         half = n // 2
@@ -117,7 +124,7 @@ class YamTowelTask(ComposedTaskEnv):
 
     def customize_spec(self, spec: mujoco.MjSpec) -> None:
         spec.option.solver = mujoco.mjtSolver.mjSOL_CG
-        spec.option.tolerance = 1e-6
+        spec.option.tolerance = 1e-5
         cam = spec.camera("scene")
         cam.pos = list(SCENE_EYE)
         cam.quat = list(look_at_quat(np.array(SCENE_EYE), np.array(SCENE_TARGET)))
@@ -222,21 +229,29 @@ class YamTowelTask(ComposedTaskEnv):
     def make_demonstrator(self, seed: int = 0):
         """Both arms at once: above the near corner, down, close (attach), carry on an arc (apex ``arc_height_ratio``
         x the carry distance) to ``overshoot`` beyond the far corner on the same side, lower, open, retract 5 cm back
-        and up to 0.15 m, hold. Open loop from the current scene; the gripper yaw follows the towel's fold direction
-        (fingers travel along the near edge)."""
+        and up to 0.15 m, hold. Open loop from the current scene.
+
+        The gripper points straight down; its yaw at every waypoint is the arm's natural one there (tool x axis
+        pointing back at the arm's base, ``joint6`` near 0): a yaw fixed to the towel would need more than the
+        wrist's +-120 deg roll for towels turned 20 deg and shifted towards one arm."""
         rng = np.random.default_rng(seed)
         nodes = self.towel.nodes(self.data)
         segments = {}
-        for arm in ARMS:
+        for robot in self.robots:
+            arm = robot.end_effectors[0].name
+            base = np.asarray(robot.mount_pos[:2], float)
+            jitter = rng.uniform(-0.05, 0.05)
             near, far = self.corners[arm]
             a, b = nodes[near], nodes[far]
             u = (b[:2] - a[:2]) / np.linalg.norm(b[:2] - a[:2])
-            # tool x axis back towards the robots (the YAM's natural wrist roll), small per-seed jitter
-            yaw = float(np.arctan2(u[1], u[0])) + np.pi + rng.uniform(-0.05, 0.05)
             z0 = a[2] + self.grasp_height
             dest = b[:2] + self.overshoot * u
             dist = float(np.linalg.norm(dest - a[:2]))
-            point = lambda xy, z, yaw=yaw: down_pose(np.array([xy[0], xy[1], z]), yaw)  # noqa: E731
+
+            def point(xy, z, base=base, jitter=jitter):
+                away = np.asarray(xy, float) - base
+                return down_pose(np.array([xy[0], xy[1], z]), float(np.arctan2(away[1], away[0])) + np.pi + jitter)
+
             segs = [Segment(point(a[:2], z0 + 0.08), 0.0, 20), Segment(point(a[:2], z0), 0.0, 14),
                     Segment(point(a[:2], z0), 1.0, 4)]
             n_arc = 40
