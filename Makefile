@@ -16,11 +16,15 @@ DEMO_OUT ?= outputs/demo
 
 .PHONY: install demo test lint bench clean
 
-$(BIN)/.installed: pyproject.toml setup.py
+# lerobot plugin distributions: lerobot-train/-eval import them, so --policy.type=bc_rnn_gmm and
+# --env.type=softmimicgen work without --env.discover_packages_path (see plugins/README.md)
+PLUGINS := plugins/lerobot_policy_bc_rnn_gmm plugins/lerobot_env_softmimicgen
+
+$(BIN)/.installed: pyproject.toml setup.py $(addsuffix /pyproject.toml,$(PLUGINS))
 	@if [ -z "$(PYTHON)" ]; then echo "error: SoftMimicGen needs Python >= 3.12 (install python3.12)"; exit 1; fi
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e ".[dev]"
+	$(BIN)/python -m pip install -q -e ".[dev]" $(addprefix -e ,$(PLUGINS))
 	@touch $@
 
 install: $(BIN)/.installed

@@ -1,6 +1,7 @@
 """lerobot env plugin: ``--env.type=softmimicgen --env.task=<task name>``.
 
-Register it by importing this module; from the lerobot CLIs, pass
+Register it by importing this module. The lerobot CLIs find it by themselves through the installed
+``lerobot_env_softmimicgen`` distribution (``plugins/``, installed by ``make install``); without it, pass
 ``--env.discover_packages_path=softmimicgen.lerobot_plugin`` (which also registers the BC-RNN-GMM policy).
 Features are read from the task itself (``TaskEnv.features``) when not given, so any task built by
 ``softmimicgen.sim.registry.make_task`` works without a table here. Tasks come from the registry only: a

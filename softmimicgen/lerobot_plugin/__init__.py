@@ -1,7 +1,10 @@
 """One import that registers every SoftMimicGen plugin with lerobot: the ``softmimicgen`` env type and the
 ``bc_rnn_gmm`` policy type.
 
-Use it from the lerobot CLIs (lerobot 0.6.1 imports the package and its submodules before parsing)::
+``make install`` also installs two tiny plugin distributions (``plugins/lerobot_policy_bc_rnn_gmm``,
+``plugins/lerobot_env_softmimicgen``) that lerobot 0.6.1 imports by itself (``register_third_party_plugins``), so
+``lerobot-train --policy.type=bc_rnn_gmm`` and ``lerobot-eval --env.type=softmimicgen`` need no flag. Installed
+without them, name this package (lerobot imports it and its submodules before parsing)::
 
     lerobot-train --env.discover_packages_path=softmimicgen.lerobot_plugin --policy.type=bc_rnn_gmm ...
     lerobot-eval  --env.discover_packages_path=softmimicgen.lerobot_plugin --env.type=softmimicgen \
