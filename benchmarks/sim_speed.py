@@ -48,7 +48,11 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=20)
     parser.add_argument("--camera-seeds", type=int, default=2)
     parser.add_argument("--size", type=int, default=84)
+    parser.add_argument("--cameras", default="scene,wrist",
+                        help="(b) cameras, comma-separated; a two-arm task (yam_towel) reads 'wrist' as both wrist "
+                             "cameras, so give e.g. 'scene,left_wrist' for two cameras")
     args = parser.parse_args()
+    cameras = tuple(c.strip() for c in args.cameras.split(",") if c.strip())
     print(f"# {platform.processor() or platform.machine()}, {os.cpu_count()} cpus, OPENBLAS_NUM_THREADS="
           f"{os.environ['OPENBLAS_NUM_THREADS']}")
     print(f"# load average at start: {os.getloadavg()[0]:.1f}; x real time = simulated s / wall s "
@@ -61,14 +65,15 @@ def main() -> None:
             sim_a, wall_a, cpu_a, ok = run_demos(env, range(args.seeds))
             grasp = env.grasp_mode
             env.close()
-            env = make_task(name, cameras=("scene", "wrist"), image_size=(args.size, args.size))
+            env = make_task(name, cameras=cameras, image_size=(args.size, args.size))
             sim_b, wall_b, cpu_b, _ = run_demos(env, range(args.camera_seeds))
+            drawn = "" if len(env.cameras) == 2 else f" [{len(env.cameras)} cameras: {', '.join(env.cameras)}]"
             env.close()
         except Exception as err:  # noqa: BLE001 - report and go on with the next task
             print(f"| {name} | - | error: {type(err).__name__}: {err} | | |")
             continue
         print(f"| {name} | {grasp} | {sim_a / wall_a:.2f} ({sim_a / cpu_a:.2f}) | {sim_b / wall_b:.2f} "
-              f"({sim_b / cpu_b:.2f}) | {ok}/{args.seeds} |", flush=True)
+              f"({sim_b / cpu_b:.2f}){drawn} | {ok}/{args.seeds} |", flush=True)
 
 
 if __name__ == "__main__":
