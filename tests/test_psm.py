@@ -136,3 +136,43 @@ def test_tissue_is_not_retracted_without_a_grasp():
     for _ in range(20):
         env.step(env.pose_action(up, 0.0))
     assert env.failure_reason() == "not_lifted"
+
+
+def _run_demo(env, seed: int, distribution: str = "source", stop_at: int | None = None) -> None:
+    env.reset(seed, distribution)
+    demo = env.make_demonstrator(seed)
+    steps = 0
+    while (action := demo(env)) is not None and (stop_at is None or steps < stop_at):
+        env.step(action)
+        steps += 1
+
+
+def test_forceps_clamp_holds_the_thread_direction_and_releases():
+    """The closed forceps hold two neighbouring thread vertices: the held segment keeps its direction in the tool
+    frame while the instrument rolls and moves; opening releases both."""
+    from softmimicgen.sim.registry import make_task
+
+    env = make_task("psm_threading", cameras=())
+    _run_demo(env, 0, stop_at=45)  # grasped and lifting
+    assert env.attached_body() == "thread_4" and env._clamp == 3
+    def held_direction():
+        p = env.thread.nodes(env.data)
+        d = p[3] - p[4]
+        return env.eef_pose()[:3, :3].T @ (d / np.linalg.norm(d))
+    before = held_direction()
+    _run_demo(env, 0, stop_at=90)  # rolled onto the ring axis and pulled halfway
+    assert np.degrees(np.arccos(np.clip(before @ held_direction(), -1, 1))) < 5.0
+    for _ in range(5):
+        env.step(env.pose_action(env.eef_pose(), 0.0))
+    assert env.attached_body() is None and env._clamp == -1
+    assert not env.data.eq_active[env._clamp_eq].any()
+
+
+def test_threading_fails_when_the_thread_stops_short():
+    """Stopping early in the pull (~2 cm before the ring) leaves the tip outside it: ``not_through``."""
+    from softmimicgen.sim.registry import make_task
+
+    env = make_task("psm_threading", cameras=())
+    _run_demo(env, 0, stop_at=80)
+    radial, tip_past = env.threading()
+    assert tip_past < env.tip_margin and env.failure_reason() == "not_through"

@@ -2,8 +2,9 @@
 
 * :class:`Thread` - a :class:`~softmimicgen.sim.objects.rope.Rope` at millimetre scale: ``flexcomp type="grid" dim="1"``
   with bending and twist (``<elasticity>``, needs ``integrator="discrete"``), vertex 0 is the **tip**. Default: 21
-  vertices over 40 mm (2 mm spacing), 0.5 mm radius, 0.1 g, Young's modulus 1e7 Pa (bending stiffness
-  ``E pi r^4 / 4`` = 4.9e-7 N m^2: an 8 mm free lead stays straight).
+  vertices over 40 mm (2 mm spacing), 0.5 mm radius, 0.1 g, Young's modulus 2e5 Pa (bending stiffness
+  ``E pi r^4 / 4`` ~ 1e-8 N m^2: a 6 mm free lead droops < 0.1 mm, while table friction (0.8) keeps most of a
+  bend it is laid in - at 1e7 Pa a 40 deg bend straightened fully within 0.2 s).
 * :class:`Ring` - a rigid torus built from capsules (a torus mesh would be convexified and lose its hole), on a post
   beside it, held by a **mocap** body so that its pose is part of the simulation state (``mocap_pos``/``mocap_quat``)
   and never moves. Ring frame: origin at the ring centre, **x = the ring axis** (the passing direction), z up. Default:
@@ -25,8 +26,8 @@ from ..arena import CONTACT_DEFORMABLE, CONTACT_RIGID
 from .base import SceneObject
 from .rope import Rope, RopeConfig
 
-THREAD_CONFIG = RopeConfig(num_vertices=21, length=0.04, radius=0.0005, mass=1e-4, young=1e7, poisson=0.3,
-                           damping=0.002, friction=0.5, condim=3, rgba=(0.15, 0.35, 0.85, 1.0))
+THREAD_CONFIG = RopeConfig(num_vertices=21, length=0.04, radius=0.0005, mass=1e-4, young=2e5, poisson=0.3,
+                           damping=0.002, friction=0.8, condim=3, rgba=(0.15, 0.35, 0.85, 1.0))
 
 
 class Thread(Rope):
