@@ -1,4 +1,5 @@
-"""``softmimicgen`` command line: demo, record-source, annotate, generate, render, info, push, registration-demo.
+"""``softmimicgen`` command line: demo, record-source, annotate, generate, render, info, push, pull,
+registration-demo.
 
 Every command accepts ``--flag=value``. ``generate`` is parsed with draccus from
 :class:`softmimicgen.config.GenerateConfig`: every field is a flag (nested ones dotted:
@@ -20,7 +21,8 @@ import os
 import sys
 from pathlib import Path
 
-os.environ.setdefault("HF_HUB_OFFLINE", "1")
+if sys.argv[1:2] not in (["push"], ["pull"]):  # the Hub commands need the network; everything else is offline
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("SVT_LOG", "1")
@@ -98,6 +100,14 @@ def build_parser() -> argparse.ArgumentParser:
     h.add_argument("--dataset", required=True)
     h.add_argument("--repo_id", required=True)
     h.add_argument("--private", action="store_true")
+    h.add_argument("--license", default="apache-2.0", help="licence id for the dataset card (e.g. cc-by-4.0)")
+    h.add_argument("--dry_run", action="store_true", help="print the dataset card and the file list; no upload")
+
+    pl = sub.add_parser("pull", help="download a dataset from the Hugging Face Hub (the v3.0 tag by default)")
+    pl.add_argument("--repo_id", required=True)
+    pl.add_argument("--output", required=True)
+    pl.add_argument("--revision", default=None, help="branch, tag or commit (default: the codebase tag v3.0)")
+    pl.add_argument("--overwrite", action="store_true")
 
     x = sub.add_parser("registration-demo", help="warp a trajectory onto a deformed towel; writes a picture")
     x.add_argument("--output", default="outputs/registration_demo")
@@ -288,10 +298,23 @@ def cmd_strip(args: argparse.Namespace) -> int:
 
 
 def cmd_push(args: argparse.Namespace) -> int:
-    from softmimicgen.datasets import push_to_hub
+    from softmimicgen.hub import describe_push, push_dataset
 
-    push_to_hub(args.dataset, args.repo_id, private=args.private or None)
-    print(f"pushed {args.dataset} to https://huggingface.co/datasets/{args.repo_id}")
+    result = push_dataset(args.dataset, args.repo_id, private=args.private, license=args.license,
+                          dry_run=args.dry_run)
+    if args.dry_run:
+        print(result.card)
+        print(f"dry run: would upload {len(result.uploaded)} files to {args.repo_id} and tag {result.tag}")
+        return 0
+    print(describe_push(result))
+    return 0
+
+
+def cmd_pull(args: argparse.Namespace) -> int:
+    from softmimicgen.hub import pull_dataset
+
+    out = pull_dataset(args.repo_id, args.output, revision=args.revision, overwrite=args.overwrite)
+    print(f"pulled {args.repo_id} -> {out}")
     return 0
 
 
@@ -360,6 +383,7 @@ COMMANDS = {
     "info": cmd_info,
     "strip-datagen": cmd_strip,
     "push": cmd_push,
+    "pull": cmd_pull,
     "registration-demo": cmd_registration_demo,
 }
 

@@ -9,6 +9,9 @@ Besides LeRobot's own files, a SoftMimicGen dataset carries two sidecars in ``me
 * ``meta/softmimicgen.json``: task name, datagen schema (arms, objects, signals), scene metadata, annotations.
 * ``meta/softmimicgen_provenance.jsonl``: one JSON object per episode (``episode_index``, ``seed``, ...).
 
+Both are caches: the frames carry the same information in ``datagen.provenance`` / ``datagen.dataset`` (first frame
+of each episode), which LeRobot's own tools keep (:mod:`softmimicgen.provenance`).
+
 Datagen features (read by the generator, ignored by policies because they are not ``observation.*``):
 
 * ``datagen.eef_pose.<arm>`` / ``datagen.target_pose.<arm>``: float32 (16,), 4x4 world pose, row-major.
@@ -35,6 +38,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from softmimicgen.provenance import (
+    PROVENANCE_KEY,
+    episode_provenance_values,
+    provenance_features,
+    read_column_provenance,
+    read_column_sidecar,
+)
 
 SIDECAR = "softmimicgen.json"
 PROVENANCE = "softmimicgen_provenance.jsonl"
@@ -164,6 +175,7 @@ def datagen_features(env) -> dict[str, dict[str, Any]]:
     signals = sorted(env.subtask_signals())
     feats[f"{DATAGEN_PREFIX}signals"] = _vec(max(len(signals), 1), names=signals or ["none"])
     feats[f"{DATAGEN_PREFIX}scene_seed"] = _vec(1, dtype="int64")
+    feats.update(provenance_features())  # per-episode provenance on each episode's first frame (provenance.py)
     return feats
 
 
@@ -303,10 +315,12 @@ class DatasetWriter:
         if not frames:
             raise ValueError("cannot write an episode with no frames")
         ds = self._dataset()
-        for frame in frames:
-            ds.add_frame({**frame, "task": task})
-        ds.save_episode()
         record = {"episode_index": self.num_episodes, **(provenance or {})}
+        extra = episode_provenance_values(len(frames), record, self.sidecar) if PROVENANCE_KEY in self.features \
+            else [{}] * len(frames)
+        for frame, columns in zip(frames, extra, strict=True):
+            ds.add_frame({**frame, **columns, "task": task})
+        ds.save_episode()
         self._provenance.append(record)
         self.num_episodes += 1
         self.num_frames += len(frames)
@@ -424,11 +438,16 @@ def _check_files(root: Path) -> dict[str, Any]:
 
 
 def read_sidecar(root: str | Path) -> dict[str, Any]:
-    """The dataset's ``meta/softmimicgen.json`` (one-line :class:`DatasetError` if missing or not a JSON object)."""
+    """The dataset's ``meta/softmimicgen.json`` (one-line :class:`DatasetError` if missing or not a JSON object);
+    without the file, the copy carried by the ``datagen.dataset`` column (see :mod:`softmimicgen.provenance`)."""
     root = Path(root)
     if not root.exists():
         raise DatasetError(f"no dataset at {root}")
     path = root / "meta" / SIDECAR
+    if not path.is_file() and (root / "meta" / "info.json").is_file():
+        side = read_column_sidecar(root)  # a LeRobot tool (merge, split) dropped the cache: the frames carry it
+        if side is not None:
+            return side
     if not path.is_file():
         raise DatasetError(f"{root} has no meta/{SIDECAR}: not recorded by softmimicgen (record-source writes it)")
     try:
@@ -474,9 +493,15 @@ def read_provenance(path: str | Path) -> list[dict[str, Any]]:
     """Per-episode provenance of a generated dataset: a list of dicts, one per episode, in episode order.
 
     Each has at least ``episode_index``, ``seed``, ``attempt``, ``source_episodes`` and ``registration_costs``.
+    Read from the ``datagen.provenance`` column (which survives LeRobot's merge, split, delete_episodes and Hub
+    push/pull; ``episode_index`` as the frames now say) when the dataset has it, else from the
+    ``meta/softmimicgen_provenance.jsonl`` sidecar (older datasets).
     """
     root = Path(path)
     check_dataset(root)
+    rows = read_column_provenance(root)
+    if rows is not None:
+        return rows
     prov_path = root / "meta" / PROVENANCE
     if not prov_path.is_file():
         raise DatasetError(f"{root} has no meta/{PROVENANCE}")
@@ -545,13 +570,14 @@ def keep_first_episodes(shard: Path, keep: int, output: Path) -> Path:
     return output
 
 
-def push_to_hub(root: str | Path, repo_id: str, private: bool | None = None, tags: list[str] | None = None) -> None:
-    """Publish a complete dataset to the Hugging Face Hub with LeRobot's client (needs a token and network)."""
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+def push_to_hub(root: str | Path, repo_id: str, private: bool | None = None, tags: list[str] | None = None,
+                **kwargs: Any):
+    """Publish a complete dataset to the Hugging Face Hub (needs a token and network): one commit with the files
+    and a regenerated dataset card, then the codebase-version tag moved to it. See :func:`softmimicgen.hub.push_dataset`
+    (``tags`` is kept for callers; the card's tags come from the dataset)."""
+    from softmimicgen.hub import push_dataset
 
-    check_dataset(root)
-    ds = LeRobotDataset(repo_id, root=root, video_backend=VIDEO_BACKEND)
-    ds.push_to_hub(private=private, tags=(tags or []) + ["softmimicgen"], license="apache-2.0")
+    return push_dataset(root, repo_id, private=bool(private), **kwargs)
 
 
 def strip_datagen(root: str | Path, output: str | Path, overwrite: bool = False) -> Path:
