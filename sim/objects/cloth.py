@@ -191,6 +191,21 @@ class Towel(SceneObject):
         """Vertex positions (N,3), world, metres (valid after ``mj_forward``)."""
         return data.flexvert_xpos[self._vadr:self._vadr + self.num_vertices].copy()
 
+    def grid_pose(self, data: mujoco.MjData) -> np.ndarray:
+        """A frame (4x4, world) tied to the grid: origin = centroid, x = the mean ``ix`` direction (row ``ix = n-1``
+        minus row ``ix = 0``) made horizontal, z = world up. Unlike :func:`~softmimicgen.sim.objects.base.fit_frame`
+        (the principal axis) it is well defined for a square towel, whose two axes have equal spread."""
+        nodes = self.nodes(data)
+        grid = nodes.reshape(self.count, self.count, 3)
+        x = (grid[-1] - grid[0]).mean(axis=0)
+        x[2] = 0.0
+        x /= max(float(np.linalg.norm(x)), 1e-12)
+        z = np.array([0.0, 0.0, 1.0])
+        pose = np.eye(4)
+        pose[:3, :3] = np.stack([x, np.cross(z, x), z], axis=1)
+        pose[:3, 3] = nodes.mean(axis=0)
+        return pose
+
     def set_vertices(self, data: mujoco.MjData, positions: np.ndarray) -> None:
         """Place the vertices at ``positions`` (N,3, world metres), at rest."""
         positions = np.asarray(positions, dtype=float).reshape(self.num_vertices, 3)

@@ -157,6 +157,14 @@ class YamTowelTask(ComposedTaskEnv):
     def environment_nodes(self) -> np.ndarray:
         return self.towel.nodes(self.data)[self.env_node_indices]
 
+    def object_pose(self, name: str) -> np.ndarray:
+        """The towel's frame is its grid frame (:meth:`Towel.grid_pose`: centroid, x along the fold direction): the
+        default principal-axis frame is degenerate for a square towel (either axis, even flipping between frames),
+        which would hand MimicGen's rigid transform (``mimicgen`` mode) a random rotation."""
+        if name == "towel":
+            return self.towel.grid_pose(self.data)
+        return super().object_pose(name)
+
     def mirror_distance(self) -> float:
         """Mean distance between mirrored vertex pairs across the crease line ``ix = 7``, metres."""
         nodes = self.towel.nodes(self.data)
