@@ -61,13 +61,14 @@ SYNERGIES = {"open": LEFT_OPEN, "power": LEFT_POWER_GRASP, "pinch": LEFT_PINCH}
 #: (left) / +y (right)
 PALM_POS = (0.11, 0.0, 0.0)
 PALM_DEPTH = 0.03
-#: the left arm with its palm facing down at (0.08, 0.20, 0.18) m in the world, fingers forward (+x), at the default
-#: mount (radians, ARM_JOINTS order; solved with the whole-body IK; the right arm mirrors it at y = -0.20)
+#: the left arm with its palm (grasp) site facing down at (0.04, 0.20, 0.20) m in the world, fingers forward (+x),
+#: at the default mount (radians, ARM_JOINTS order; solved with the whole-body IK; the right arm mirrors it)
 LEFT_HOME = (-0.247, 0.608, 0.034, -0.696, 1.113, 0.402, -0.87)
-#: pelvis position (world, metres) of the default mount: 0.20 m behind the world origin and
-#: 0.10 m below the table top (standing at a table at hip height); the palms then reach palm-down over x 0.05-0.25 m,
-#: |y| <= 0.25 m, z 0.03-0.25 m (each hand on its own side and up to 5 cm past the middle)
-MOUNT_POS = (-0.2, 0.0, -0.1)
+#: pelvis position (world, metres) of the default mount: 0.10 m behind the table's front edge (x = -0.15) and 5 cm
+#: below the table top (standing at a table at hip height). The palm site then reaches palm-down at the table top
+#: (z = 0.03) over x -0.03..0.13 m, y 0.05..0.21 m on its own side, with the palm turned +-45 deg (x 0.13 with a
+#: 4 cm error at the far corner turned inwards), and over x -0.1..0.2 higher up
+MOUNT_POS = (-0.25, 0.0, -0.05)
 
 
 def _side_sign(side: str) -> float:

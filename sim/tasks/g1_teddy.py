@@ -1,9 +1,9 @@
 """``g1_teddy``: the Unitree G1 humanoid picks a plush teddy up with its right Dex3 hand and drops it into a basket.
 
 Scene (world frame, metres, table top at z = 0): the G1 upper body (:func:`~softmimicgen.sim.robots.g1.g1_robot`,
-pelvis at ``(-0.20, 0, -0.10)``, facing +x; hands-only collision geometry) at the table. A teddy
+pelvis at ``(-0.25, 0, -0.05)``, 10 cm behind the table's front edge, facing +x; hands-only collision geometry). A teddy
 (:class:`~softmimicgen.sim.objects.plush.Plush`, scaled by ``TEDDY_SCALE``: ~0.15 m long, 0.10 m across the arms,
-5 cm thick, 0.12 kg, a 3-D flex of 130 surface vertices and 256 tetrahedra over a 4 x 3 x 2 trilinear node grid
+5 cm thick, 0.12 kg, a 3-D flex of 162 surface vertices and 320 tetrahedra over a 4 x 3 x 2 trilinear node grid
 (72 dofs), Young 4 kPa, Poisson 0.3) lies on its back to the right of the robot's midline, head towards -y; a rigid
 open basket (:class:`~softmimicgen.sim.objects.basket.Basket`: inner 0.15 x 0.15 m, walls 5 cm high) stands on the
 left of the right hand's reach. The left arm stays at its home.
@@ -29,7 +29,7 @@ Distributions:
 Success (checked at the final step): the teddy's centre vertex (its body centre) inside the basket's inner walls and
 below the rim; the teddy released (no attachment, in pinch mode no finger touching it); the right hand open
 (command closure <= 0.3 and measured closure < 0.3); the right palm over the basket's footprint and at least 3 cm above
-its rim. Registration uses the teddy's 130 surface vertices (``soft``) or a cloud resampled from them (``soft-rpm``).
+its rim. Registration uses the teddy's 162 surface vertices (``soft``) or a cloud resampled from them (``soft-rpm``).
 """
 
 from __future__ import annotations
@@ -53,16 +53,16 @@ from ..task import ComposedTaskEnv
 #: teddy size relative to :data:`TEDDY_PARTS`
 TEDDY_SCALE = 0.8
 #: nominal body centre (x, y) of the teddy, world, metres; and its yaw (head direction, radians; -pi/2: head to -y)
-TEDDY_CENTER = np.array([0.17, -0.13])
+TEDDY_CENTER = np.array([0.07, -0.13])
 TEDDY_YAW = -np.pi / 2
 #: the basket (static): centre, inner size, wall height (metres)
-BASKET = BasketConfig(center=(0.14, 0.10), inner=(0.15, 0.15), height=0.05, wall=0.006)
+BASKET = BasketConfig(center=(0.04, 0.10), inner=(0.15, 0.15), height=0.05, wall=0.006)
 #: attach-on-close thresholds on the right hand's command closure (0 open .. 1 power grasp) and capture radius (m)
 ATTACH_CLOSE, ATTACH_OPEN, ATTACH_RADIUS = 0.5, 0.3, 0.035
 #: palm height over the basket rim when the fingers open, and the final clearance the palm must keep (metres)
 RELEASE_HEIGHT, FINAL_CLEARANCE = 0.075, 0.03
 #: scene camera (world, metres): in front of the table, right of the robot, looking at the workspace
-SCENE_EYE, SCENE_TARGET = (0.75, -0.45, 0.55), (0.10, 0.0, 0.05)
+SCENE_EYE, SCENE_TARGET = (0.55, -0.42, 0.48), (0.0, -0.01, 0.05)
 
 
 def _palm_down(pos: np.ndarray, yaw: float = 0.0) -> np.ndarray:
@@ -76,7 +76,7 @@ def _palm_down(pos: np.ndarray, yaw: float = 0.0) -> np.ndarray:
 
 @register_task("g1_teddy")
 class G1TeddyTask(ComposedTaskEnv):
-    """Teddy into the basket with the G1's right hand. Objects: ``"teddy"`` (130 surface nodes), ``"basket"``
+    """Teddy into the basket with the G1's right hand. Objects: ``"teddy"`` (162 surface nodes), ``"basket"``
     (12 fixed corner nodes)."""
 
     name = "g1_teddy"
@@ -85,7 +85,7 @@ class G1TeddyTask(ComposedTaskEnv):
     max_episode_steps = 200
     settle_steps = 150
     home_noise = 0.01
-    ik_settings: dict[str, Any] = {"uniform_step": True, "lm_damping": 1e-2}
+    ik_settings: dict[str, Any] = {"uniform_step": True, "lm_damping": 0.3}
     task_spec = TaskSpec(arms={
         "left": (SubtaskSpec(name="hold", object_ref="basket", soft=False),),
         "right": (
