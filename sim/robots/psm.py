@@ -215,9 +215,9 @@ def psm_mjcf(wrist_camera: bool = True) -> str:
         body = f"{name}_link"
         extra = ""
         if name == "tool_roll" and wrist_camera:
-            # endoscope-like view from beside the shaft, 6 cm above the wrist, looking down the shaft at the jaws
-            cq = " ".join(f"{v:.8g}" for v in view_quat(np.array([-0.012, 0.0, 0.06]), up=(-1.0, 0.0, 0.0)))
-            extra = f'<camera name="wrist" pos="0.012 0.0 -0.06" quat="{cq}" fovy="60"/>'
+            # endoscope-like view from 22 mm beside the shaft, 6 cm above the wrist, looking at the jaw tips
+            cq = " ".join(f"{v:.8g}" for v in view_quat(np.array([-0.022, 0.0, 0.085]), up=(-1.0, 0.0, 0.0)))
+            extra = f'<camera name="wrist" pos="0.022 0.0 -0.06" quat="{cq}" fovy="60"/>'
         if name == "wrist_yaw":
             tip = _fixed_part(PSM_DH[6]) @ TIP_TO_TOOL
             tpos, tquat = _pos_quat(tip)
