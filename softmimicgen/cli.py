@@ -109,6 +109,12 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--revision", default=None, help="branch, tag or commit (default: the codebase tag v3.0)")
     pl.add_argument("--overwrite", action="store_true")
 
+    gl = sub.add_parser("gallery", help="video: the source demo beside a grid of generated episodes (seed, cost)")
+    gl.add_argument("--dataset", required=True)
+    gl.add_argument("--episodes", default=None, help="comma-separated episode indices (default: 6 spread out)")
+    gl.add_argument("--output", default=None, help="mp4 path (default: <dataset>_gallery.mp4 next to the dataset)")
+    gl.add_argument("--source", default=None, help="source dataset (default: the one the run read)")
+
     x = sub.add_parser("registration-demo", help="warp a trajectory onto a deformed towel; writes a picture")
     x.add_argument("--output", default="outputs/registration_demo")
     return p
@@ -318,6 +324,20 @@ def cmd_pull(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_gallery(args: argparse.Namespace) -> int:
+    from softmimicgen.datasets import check_no_overlap
+    from softmimicgen.gallery import write_gallery
+
+    try:
+        episodes = [int(e) for e in args.episodes.split(",") if e.strip()] if args.episodes else None
+    except ValueError:
+        raise UsageError(f"--episodes must be comma-separated integers, got {args.episodes!r}") from None
+    if args.output:
+        check_no_overlap({"--dataset": args.dataset, "--source": args.source}, {"--output": args.output})
+    print(f"wrote {write_gallery(args.dataset, args.output, episodes=episodes, source=args.source)}")
+    return 0
+
+
 def cmd_registration_demo(args: argparse.Namespace) -> int:
     from softmimicgen.registration_demo import run_registration_demo
 
@@ -365,6 +385,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
     except ImportError:
         pass
     print(f"  generation statistics: {generated / 'stats.png'}")
+    if (generated / "gallery.mp4").is_file():
+        print(f"  gallery (source demo beside generated episodes, seed and registration cost): "
+              f"{generated / 'gallery.mp4'}")
     from softmimicgen.registration_demo import run_registration_demo
 
     run_registration_demo(out)
@@ -384,6 +407,7 @@ COMMANDS = {
     "strip-datagen": cmd_strip,
     "push": cmd_push,
     "pull": cmd_pull,
+    "gallery": cmd_gallery,
     "registration-demo": cmd_registration_demo,
 }
 

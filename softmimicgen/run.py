@@ -630,6 +630,9 @@ def finish(run: RunConfig, work: Path, done: dict[int, dict[str, Any]], num_shar
     def add_reports(partial: Path) -> None:
         write_json_atomic(partial / "stats.json", stats)
         plot_stats(records, partial / "stats.png", title=f"{run.generation.task} [{run.generation.mode}]")
+        from softmimicgen.gallery import write_generation_gallery  # gallery.mp4 when the dataset has camera videos
+
+        write_generation_gallery(partial, run.source)
 
     if run.save_failures:  # before the dataset: once <output> exists, the run is complete
         fails = [work / "failures" / shard_name(i) for i in range(k) if (work / "failures" / shard_name(i)).exists()]
