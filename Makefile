@@ -18,13 +18,15 @@ DEMO_OUT ?= outputs/demo
 
 # lerobot plugin distributions: lerobot-train/-eval import them, so --policy.type=bc_rnn_gmm and
 # --env.type=softmimicgen work without --env.discover_packages_path (see plugins/README.md)
+# extras to install: `make install EXTRAS=dev,ray` adds Ray for `generate --executor=ray` (its tests skip without it)
+EXTRAS ?= dev
 PLUGINS := plugins/lerobot_policy_bc_rnn_gmm plugins/lerobot_env_softmimicgen
 
 $(BIN)/.installed: pyproject.toml setup.py $(addsuffix /pyproject.toml,$(PLUGINS))
 	@if [ -z "$(PYTHON)" ]; then echo "error: SoftMimicGen needs Python >= 3.12 (install python3.12)"; exit 1; fi
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e ".[dev]" $(addprefix -e ,$(PLUGINS))
+	$(BIN)/python -m pip install -q -e ".[$(EXTRAS)]" $(addprefix -e ,$(PLUGINS))
 	@touch $@
 
 install: $(BIN)/.installed

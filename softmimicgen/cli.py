@@ -208,7 +208,8 @@ def cmd_generate(argv: list[str]) -> int:
     run = RunConfig(source=cfg.source, output=cfg.output, generation=cfg.generation(), num_demos=cfg.num_demos,
                     max_attempts=cfg.max_attempts, workers=cfg.resolved_workers(), shard_size=cfg.shard_size,
                     time_limit_s=cfg.time_limit_s, save_failures=cfg.save_failures, overwrite=cfg.overwrite,
-                    keep_work=cfg.keep_work, inputs=(str(config_path),) if config_path else ())
+                    keep_work=cfg.keep_work, inputs=(str(config_path),) if config_path else (),
+                    executor=cfg.executor, ray_address=cfg.ray_address)
     try:
         stats = generate(run)
     except AlreadyComplete as done:

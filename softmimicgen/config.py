@@ -274,6 +274,10 @@ class GenerateConfig(GenerationConfig):
     save_failures: bool = False
     overwrite: bool = False
     keep_work: bool = False
+    #: where shards run: "local" (worker processes, the default) or "ray" (Ray tasks, the ``[ray]`` extra; the same
+    #: dataset for the same seed); ray_address: an existing Ray cluster (default: a private local instance)
+    executor: str = "local"
+    ray_address: str | None = None
 
     def validate(self) -> None:
         super().validate()

@@ -1,4 +1,4 @@
-"""Where attempts run: in this process, or on local worker processes.
+"""Where attempts run: in this process, on local worker processes, or as Ray tasks (``--executor=ray``).
 
 The executor is a seam: anything with ``submit(fn, *args) -> concurrent.futures.Future`` and ``shutdown(cancel)``
 can run shards (a cluster engine can replace the local pool without touching the attempt code). Work functions
@@ -97,6 +97,166 @@ class LocalProcessExecutor:
             proc.join(timeout=5)
 
 
-def make_executor(workers: int) -> Executor:
-    """``workers == 0``: inline in this process; otherwise a local process pool of that size."""
+#: executor names for ``generate --executor``
+EXECUTORS = ("local", "ray")
+#: how often Ray re-runs a shard whose worker process died (killed, OOM, node lost); a shard is a pure function of
+#: its seeds and rewrites its ``.partial`` from scratch, so a retry neither duplicates nor loses an episode
+RAY_MAX_RETRIES = 3
+
+
+class RayExecutor:
+    """Shards as Ray tasks, on this machine (a private local Ray instance) or on a cluster (``address``).
+
+    * ``workers``: shards in flight at once (the coordinator never queues more), each task asks for 1 CPU.
+    * A task whose worker dies is retried by Ray (``max_retries``); exceptions raised by the shard are not retried
+      (they are the shard's result, as with the local pool).
+    * Progress and the stop event go through a small Ray actor (:class:`RayChannels`), since manager proxies cannot
+      cross machines.
+    * Workers must see the same files: the source dataset and the ``<output>.work`` directory (a shared
+      filesystem on a cluster) and the same installed packages.
+
+    Security: a Ray cluster runs whatever its clients submit. Connect only to clusters on trusted networks
+    (``docs/scaling.md``).
+    """
+
+    def __init__(self, workers: int, address: str | None = None) -> None:
+        try:
+            import ray
+        except ImportError as e:
+            raise ValueError("--executor=ray needs Ray: pip install 'softmimicgen[ray]' (or pip install ray)") from e
+        if workers < 1:
+            raise ValueError(f"--executor=ray needs --workers >= 1, got {workers}")
+        self.workers = workers
+        self._ray = ray
+        self._started = not ray.is_initialized()
+        if self._started:
+            kwargs: dict[str, Any] = {"address": address} if address else {"num_cpus": workers}
+            ray.init(**kwargs, include_dashboard=False, log_to_driver=False, configure_logging=False,
+                     runtime_env={"env_vars": dict(WORKER_ENV)})
+        self._remote = ray.remote(num_cpus=1, max_retries=RAY_MAX_RETRIES, retry_exceptions=False)(_ray_call)
+        self._refs: list[Any] = []
+
+    def channels(self) -> tuple[Any, Any, Any]:
+        """(progress queue, stop event, closer) for :func:`softmimicgen.run.run_shard`, backed by one actor."""
+        ch = RayChannels(self._ray)
+        return ch.queue, ch.stop, ch
+
+    def submit(self, fn: Callable[..., Any], *args: Any) -> Future:
+        ref = self._remote.remote(fn, *args)
+        self._refs.append(ref)
+        return ref.future()
+
+    def shutdown(self, cancel: bool = False, drop_queued: bool = False) -> None:
+        """``cancel``: force-cancel running tasks (Ctrl-C); otherwise wait for them (the coordinator sets the stop
+        event first, so they end after their current attempt). Shuts down the Ray instance this executor started."""
+        ray = self._ray
+        try:
+            if cancel:
+                for ref in self._refs:
+                    ray.cancel(ref, force=True)
+            else:
+                ray.wait(self._refs, num_returns=len(self._refs), timeout=None)
+        finally:
+            self._refs.clear()
+            if self._started:
+                ray.shutdown()
+
+
+def _ray_call(fn: Callable[..., Any], *args: Any) -> Any:
+    """Run ``fn(*args)`` in a Ray worker with the worker environment (single-threaded BLAS, offline Hub)."""
+    os.environ.update(WORKER_ENV)
+    return fn(*args)
+
+
+class _ChannelActor:
+    """Actor state: reported attempts and the stop flag."""
+
+    def __init__(self) -> None:
+        self.items: list[Any] = []
+        self.stop = False
+
+    def put(self, item: Any) -> None:
+        self.items.append(item)
+
+    def drain(self) -> list[Any]:
+        items, self.items = self.items, []
+        return items
+
+    def set_stop(self) -> None:
+        self.stop = True
+
+    def is_set(self) -> bool:
+        return self.stop
+
+
+class _RayQueue:
+    """``put`` (fire and forget, from workers) / ``get_nowait`` (coordinator) over the channel actor."""
+
+    def __init__(self, actor: Any, ray: Any) -> None:
+        self._actor, self._ray, self._buffer = actor, ray, []
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {"actor": self._actor}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        import ray
+
+        self._actor, self._ray, self._buffer = state["actor"], ray, []
+
+    def put(self, item: Any) -> None:
+        self._actor.put.remote(item)
+
+    def get_nowait(self) -> Any:
+        import queue
+
+        if not self._buffer:
+            self._buffer = list(self._ray.get(self._actor.drain.remote()))
+        if not self._buffer:
+            raise queue.Empty
+        return self._buffer.pop(0)
+
+
+class _RayEvent:
+    """``set`` / ``is_set`` over the channel actor (an attempt boundary costs one actor call)."""
+
+    def __init__(self, actor: Any, ray: Any) -> None:
+        self._actor, self._ray = actor, ray
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {"actor": self._actor}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        import ray
+
+        self._actor, self._ray = state["actor"], ray
+
+    def set(self) -> None:
+        self._ray.get(self._actor.set_stop.remote())
+
+    def is_set(self) -> bool:
+        return bool(self._ray.get(self._actor.is_set.remote()))
+
+
+class RayChannels:
+    """The progress queue and stop event of a Ray run; ``shutdown()`` ends the actor."""
+
+    def __init__(self, ray: Any) -> None:
+        self._ray = ray
+        self._actor = ray.remote(num_cpus=0)(_ChannelActor).remote()
+        self.queue = _RayQueue(self._actor, ray)
+        self.stop = _RayEvent(self._actor, ray)
+
+    def shutdown(self) -> None:
+        if self._ray.is_initialized():
+            self._ray.kill(self._actor)
+
+
+def make_executor(workers: int, kind: str = "local", address: str | None = None) -> Executor:
+    """``kind="local"`` (default): inline in this process for ``workers == 0``, else a local process pool of that
+    size. ``kind="ray"``: :class:`RayExecutor` (``address``: an existing cluster, e.g. ``ray://head:10001`` or
+    ``auto``; default: a private local instance)."""
+    if kind == "ray":
+        return RayExecutor(max(workers, 1), address)
+    if kind != "local":
+        raise ValueError(f"--executor must be one of {', '.join(EXECUTORS)}, got {kind!r}")
     return InlineExecutor() if workers == 0 else LocalProcessExecutor(workers)

@@ -92,6 +92,8 @@ class RunConfig:
     show_progress: bool = True
     keep_work: bool = False
     inputs: tuple[str, ...] = ()
+    executor: str = "local"  # "local" (process pool / inline) or "ray" (Ray tasks; softmimicgen.executors)
+    ray_address: str | None = None  # an existing Ray cluster (None: a private local Ray instance)
 
     def validate(self) -> None:
         for name, low in (("num_demos", 1), ("max_attempts", 1), ("workers", 0), ("shard_size", 1)):
@@ -100,6 +102,17 @@ class RunConfig:
                 raise ValueError(f"--{name} must be an integer >= {low}, got {value!r}")
         if self.time_limit_s is not None and not (math.isfinite(self.time_limit_s) and self.time_limit_s > 0):
             raise ValueError(f"--time_limit_s must be > 0, got {self.time_limit_s}")
+        from softmimicgen.executors import EXECUTORS
+
+        if self.executor not in EXECUTORS:
+            raise ValueError(f"--executor must be one of {', '.join(EXECUTORS)}, got {self.executor!r}")
+        if self.executor == "ray":
+            import importlib.util
+
+            if importlib.util.find_spec("ray") is None:
+                raise ValueError("--executor=ray needs Ray: pip install 'softmimicgen[ray]' (or pip install ray)")
+        elif self.ray_address:
+            raise ValueError("--ray_address needs --executor=ray")
 
     @property
     def num_shards(self) -> int:
@@ -369,6 +382,8 @@ def effective_workers(run: RunConfig, shards_left: int) -> tuple[int, str | None
     if run.workers == 0:
         return 0, None
     cores = usable_cores()
+    if run.executor == "ray" and run.ray_address:  # a cluster: --workers is the cluster-wide concurrency
+        cores = max(cores, run.workers)
     cap = max(1, min(cores, shards_left))
     if run.workers <= cap:
         return run.workers, None
@@ -430,8 +445,9 @@ def _generate_locked(run: RunConfig, cfg: GenerationConfig, work: Path, done: di
     if note:
         print(note, file=sys.stderr)
     clock = _RunClock(work)
-    executor = make_executor(workers)
-    progress_q, stop, manager = _progress_queue(workers)
+    executor = make_executor(workers, run.executor, run.ray_address)
+    # Ray brings its own progress queue / stop event (an actor); the local pool uses a manager
+    progress_q, stop, manager = executor.channels() if hasattr(executor, "channels") else _progress_queue(workers)
     pending: dict[Future, int] = {}
     attempts_done = sum(len(r["attempts"]) for r in done.values())
     succ_done = sum(r["num_success"] for r in done.values())

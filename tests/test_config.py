@@ -76,7 +76,8 @@ def test_every_setting_is_a_flag(name):
               "registration.rpm.sinkhorn_iters": "5", "registration.rpm.max_points": "100",
               "registration.rpm.prealign": "false", "source": "elsewhere", "output": "there", "num_demos": "3",
               "max_attempts": "9", "workers": "1", "shard_size": "2", "time_limit_s": "60",
-              "save_failures": "true", "overwrite": "true", "keep_work": "true"}
+              "save_failures": "true", "overwrite": "true", "keep_work": "true",
+              "executor": "ray", "ray_address": "ray://head:10001"}
     assert name in values, f"new setting {name}: add it to this test"
     cfg, _ = parse_generate(IO + [f"--{name}={values[name]}"])
     default = GenerateConfig(source="s", output="o")
