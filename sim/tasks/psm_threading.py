@@ -17,7 +17,11 @@ success).
 
 Millimetre-scale settings as ``psm_tissue`` (2 ms timestep, ``discrete`` integrator, Newton, 4 ms contact ``solref``);
 the thread's 0.5 mm radius vs. < 0.06 mm of motion per physics step at the demo's speeds (no tunnelling through the
-0.6 mm tube); ring contacts ``solref`` 4 ms.
+0.6 mm tube); ring contacts ``solref`` 4 ms; thread contacts ``solimp`` (0.95, 0.99, 0.1 mm). Measured over the
+scripted demo: deepest thread-table penetration 0.29 mm while the thread is dragged (soft contact at the stiffest
+time constant MuJoCo allows at 2 ms, two timesteps; the table is a half-space, so nothing can tunnel), no contact
+between the thread and the ring tube (it passes the hole's centre within ~1 mm), the thread at rest after the settle
+moves < 1 um per control step.
 
 Distributions:
 

@@ -11,7 +11,8 @@ Millimetre-scale settings: timestep 2 ms (25 substeps per 20 Hz control step), `
 flex bending term; it integrates the joint damping and armature implicitly), Newton solver, pyramidal cones; flex
 contact ``solref`` 4 ms, ``solimp`` (0.95, 0.99, 0.1 mm), radius 1 mm (2 mm thick tissue); robot geoms ``solref``
 4 ms. At the demo's speeds (< 3 cm/s) a vertex moves < 0.06 mm per physics step, far below the 1 mm radius, so nothing
-tunnels; the held flap's vertices stay still to < 0.05 mm. IK (``ik_settings``): joint steps clipped to 0.05 rad /
+tunnels (deepest tissue-table penetration over the demo: 0.12 mm); the held flap's vertices move < 1 um per
+control step over the final hold. IK (``ik_settings``): joint steps clipped to 0.05 rad /
 0.05 m per control step, posture weight 1e-4 so the posture task does not bias millimetre targets.
 
 Distributions:
