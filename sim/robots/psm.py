@@ -8,17 +8,23 @@ open-source research kit for the da Vinci surgical system", ICRA 2014). Per link
 TransX(a) · RotZ(theta) · TransZ(d)``, with ``theta = q + offset`` for revolute joints and ``d = q + offset`` for the
 prismatic one (:data:`PSM_DH`, SI units):
 
-=====  ==================  ===========  ========  ===========  ==========  ================  ======================
-link   joint               alpha (rad)  a (m)     offset       type        range             from
-=====  ==================  ===========  ========  ===========  ==========  ================  ======================
-1      ``outer_yaw``       +pi/2        0         theta +pi/2  revolute    -1.5708 .. 1.5708  dVRK user guide
-2      ``outer_pitch``     -pi/2        0         theta -pi/2  revolute    -0.9356 .. 0.9425  dVRK user guide
-3      ``insertion``       +pi/2        0         d -0.4318    prismatic   0 .. 0.24 m        (L_RCC = 0.4318 m)
-4      ``tool_roll``       0            0         d 0.4162     revolute    -4.4506 .. 4.4506  (L_tool = 0.4162 m)
-5      ``wrist_pitch``     -pi/2        0         theta -pi/2  revolute    -1.3963 .. 1.3963  (+-80 deg)
-6      ``wrist_yaw``       -pi/2        0.0091    theta -pi/2  revolute    -1.3963 .. 1.3963  (L_pitch2yaw 9.1 mm)
-tip    (fixed)             -pi/2        0         d 0.0102     -           -                  (L_yaw2tip 10.2 mm)
-=====  ==================  ===========  ========  ===========  ==========  ================  ======================
+=====  ===============  ===========  ========  ==============  ==========  ====================
+link   joint            alpha (rad)  a (m)     offset          type        range (rad, m)
+=====  ===============  ===========  ========  ==============  ==========  ====================
+1      ``outer_yaw``    +pi/2        0         theta +pi/2     revolute    -1.5708 .. 1.5708
+2      ``outer_pitch``  -pi/2        0         theta -pi/2     revolute    -0.9356 .. 0.9425
+3      ``insertion``    +pi/2        0         d -0.4318       prismatic   0 .. 0.24
+4      ``tool_roll``    0            0         d +0.4162       revolute    -4.4506 .. 4.4506
+5      ``wrist_pitch``  -pi/2        0         theta -pi/2     revolute    -1.3963 .. 1.3963
+6      ``wrist_yaw``    -pi/2        0.0091    theta -pi/2     revolute    -1.3963 .. 1.3963
+tip    (fixed)          -pi/2        0         d +0.0102       -           -
+=====  ===============  ===========  ========  ==============  ==========  ====================
+
+Lengths: L_RCC = 0.4318 m (remote centre to the instrument mount), L_tool = 0.4162 m (large needle driver shaft),
+L_pitch2yaw = 0.0091 m, L_yaw2tip = 0.0102 m. Joint ranges are approximate PSM limits as used by dVRK
+configurations (outer yaw narrowed to +-90 deg, roll +-255 deg, wrist +-80 deg, insertion 0-24 cm); the
+simulation does not depend on their exact values. The ``tip`` row is written as one more modified-DH link here
+(the dVRK software expresses the jaw tip as a fixed tool-tip offset after link 6).
 
 The first two joints rotate about axes through the **remote centre of motion** (RCM, the origin of DH frames 0-2:
 the body ``base``); the insertion joint slides the instrument along its shaft, so the shaft always passes through the

@@ -71,8 +71,9 @@ def stiffen_attach(spec: mujoco.MjSpec, solref: tuple[float, float] = (0.004, 1.
 
 
 def grasp_yaw(direction_yaw: float, preferred: float = np.pi / 2) -> float:
-    """Tool yaw (radians, :func:`down_pose`) whose jaws open along heading ``direction_yaw - pi/2`` ... i.e. the
-    yaw equal to ``direction_yaw`` modulo pi, picked nearest ``preferred`` (the home yaw) to keep the roll small."""
+    """Tool yaw (radians, for :func:`down_pose`) whose jaws close across a line of heading ``direction_yaw``: the
+    jaws open along the tool y axis, at heading ``yaw - pi/2``, so ``yaw = direction_yaw`` modulo pi, picked nearest
+    ``preferred`` (the PSM's home yaw) to keep the tool roll small."""
     k = np.round((preferred - direction_yaw) / np.pi)
     return float(direction_yaw + k * np.pi)
 
