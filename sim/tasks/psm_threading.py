@@ -28,7 +28,8 @@ Distributions:
 * ``"source"`` (D): ring at (0.45, 0.012) m +-1 mm, axis along world +y +-3 deg; the thread straight, its tip 15 mm
   before the ring centre on the axis +-1 mm, heading +-3 deg.
 * ``"target"`` (D'): ring +-1 cm, axis +-20 deg; thread tip +-1 cm around its nominal place (relative to the
-  nominal ring), heading +-30 deg, bent: the thread turns gradually by 20-60 deg (random sign) from tip to tail.
+  nominal ring), heading +-30 deg, bent: the thread is laid turning gradually by 20-60 deg (random sign) from tip
+  to tail and keeps most of the bend through the 0.2 s settle (table friction vs. its low bending stiffness).
 
 Subtasks: ``grasp_thread`` (thread, non-rigid), ``lift_thread`` (thread, non-rigid; ends when the held vertex is 5 mm
 above the table, so the lift happens where the thread is), ``pass_through_ring`` (ring, rigid transform).
