@@ -152,7 +152,8 @@ def compose(source: list[np.ndarray] | None, tiles: list[list[np.ndarray]], labe
 
 
 def write_gallery(dataset: str | Path, output: str | Path | None = None, episodes: Sequence[int] | None = None,
-                  source: str | Path | None = None, max_tiles: int = 6, tile: int = 168) -> Path:
+                  source: str | Path | None = None, max_tiles: int = 6, tile: int = 168,
+                  unfinished_ok: bool = False) -> Path:
     """Write the gallery video of ``dataset`` (default ``<dataset>_gallery.mp4`` next to it); returns the path.
 
     Args:
@@ -161,14 +162,17 @@ def write_gallery(dataset: str | Path, output: str | Path | None = None, episode
         episodes: episode indices for the grid (default: ``max_tiles`` spread over the dataset).
         source: the source dataset (default: the one the run read, if it still exists); without it, no source tile.
         tile: tile side in pixels (the source square is as tall as the grid).
+        unfinished_ok: accept a ``.partial`` dataset whose files are complete (a run writing its reports).
     """
-    from softmimicgen.datasets import DatasetError, check_dataset, read_provenance, read_sidecar
+    from softmimicgen.datasets import DatasetError, _check_files, check_dataset, read_provenance, read_sidecar
+    from softmimicgen.provenance import read_column_provenance
     from softmimicgen.sim.render_tools import write_video
 
     root = Path(dataset)
-    info = check_dataset(root)
+    info = _check_files(root) if unfinished_ok else check_dataset(root)
     sidecar = read_sidecar(root)
-    prov = {r["episode_index"]: r for r in read_provenance(root)}
+    rows = read_column_provenance(root)
+    prov = {r["episode_index"]: r for r in (rows if rows is not None else read_provenance(root))}
     total = int(info["total_episodes"])
     chosen = list(episodes) if episodes else pick_episodes(total, max_tiles)
     bad = [e for e in chosen if not 0 <= int(e) < total]
@@ -206,7 +210,7 @@ def write_generation_gallery(partial: str | Path, source: str | Path) -> Path | 
         info = json.loads((partial / "meta" / "info.json").read_text())
         if not video_keys(info):
             return None
-        return write_gallery(partial, partial / GALLERY_NAME, source=source)
+        return write_gallery(partial, partial / GALLERY_NAME, source=source, unfinished_ok=True)
     except Exception as e:  # noqa: BLE001 - the gallery is for people; the dataset is what the run is for
         log.warning("gallery video not written: %s", e)
         return None

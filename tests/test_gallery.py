@@ -11,6 +11,7 @@ from _toy_data import toy_generated, toy_source
 from softmimicgen import cli
 from softmimicgen.datasets import DatasetWriter, read_frames
 from softmimicgen.gallery import GALLERY_NAME, pick_episodes, write_generation_gallery
+from softmimicgen.provenance import provenance_features
 
 
 def _decode(path) -> list[np.ndarray]:
@@ -57,9 +58,9 @@ def test_gallery_from_camera_videos_puts_each_episode_in_its_tile(tmp_path):
     features = {"observation.images.scene": {"dtype": "video", "shape": (32, 32, 3),
                                              "names": ["height", "width", "channels"]},
                 "action": {"dtype": "float32", "shape": (2,), "names": None},
-                "datagen.scene_seed": {"dtype": "int64", "shape": (1,), "names": None}}
+                "datagen.scene_seed": {"dtype": "int64", "shape": (1,), "names": None}, **provenance_features()}
     colours = {0: (230, 30, 30), 1: (30, 230, 30), 2: (30, 30, 230)}
-    root = tmp_path / "cams"
+    root = tmp_path / "cams.partial"  # as generate calls it: on the merged dataset before its rename
     with DatasetWriter(root, 10, features, sidecar={"task": "toy_reach", "kind": "generated"}) as w:
         for ep, colour in colours.items():
             frames = [{"observation.images.scene": np.full((32, 32, 3), colour, np.uint8),
