@@ -36,13 +36,18 @@ def add_common_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--device", default=None)
     p.add_argument("--task-kwargs", type=json.loads, default=None,
                    help='JSON task constructor kwargs for evaluation, e.g. \'{"cameras": []}\'')
+    p.add_argument("--engine", choices=["fast", "lerobot"], default=None,
+                   help="fast: in-memory data path (softmimicgen.fast_train, default for the low-dim profiles); "
+                   "lerobot: lerobot-train")
+    p.add_argument("--eval-workers", type=int, default=1,
+                   help="parallel rollout processes per evaluation (the result does not depend on it)")
     p.add_argument("--dry-run", action="store_true")
 
 
 def spec_kwargs(args: argparse.Namespace) -> dict:
     return {"steps": args.steps, "eval_freq": args.eval_freq, "n_episodes": args.n_episodes,
             "eval_seed": args.eval_seed, "batch_size": args.batch_size, "device": args.device,
-            "task_kwargs": args.task_kwargs}
+            "task_kwargs": args.task_kwargs, "engine": args.engine, "eval_batch_size": args.eval_workers}
 
 
 def main(argv: list[str] | None = None) -> dict | None:

@@ -29,6 +29,7 @@ import argparse
 import json
 import logging
 import math
+import os
 import shutil
 import statistics
 import time
@@ -439,3 +440,20 @@ def cmd_train(args: argparse.Namespace) -> int:
 def trainer_log(args: argparse.Namespace) -> int:
     """Log every ~10% of the run."""
     return max(1, (args.steps or 1000) // 10)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m softmimicgen.fast_train <lerobot-train flags>``: the fast path with lerobot-train's command line
+    (``--env.*`` / ``--wandb.*`` flags are accepted; ``--num_workers`` is ignored: nothing to load)."""
+    import sys
+
+    torch.set_num_threads(int(os.environ.get("OMP_NUM_THREADS", "1")))
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    flags = [f for f in (sys.argv[1:] if argv is None else argv) if not f.startswith("--env.discover_packages_path")]
+    cfg = parse_train_config(flags)
+    fast_train(cfg, log_every=max(1, cfg.log_freq))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

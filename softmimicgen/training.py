@@ -99,6 +99,9 @@ class TrainSpec:
     batch_size: int | None = None
     num_workers: int = 0
     extra_flags: list[str] = field(default_factory=list)
+    #: ``lerobot``: lerobot-train; ``fast``: ``python -m softmimicgen.fast_train`` with the same flags (in-memory
+    #: data, same batches, losses and checkpoint layout; non-video inputs only)
+    engine: str = "lerobot"
 
 
 def _bin(name: str) -> str:
@@ -107,9 +110,11 @@ def _bin(name: str) -> str:
 
 
 def train_command(spec: TrainSpec, seed: int, output_dir: str | Path) -> list[str]:
-    """The lerobot-train command line for one seed (checkpoint every ``eval_freq`` steps, no online eval)."""
+    """The lerobot-train command line for one seed (checkpoint every ``eval_freq`` steps, no online eval); with
+    ``spec.engine == "fast"`` the same flags run ``python -m softmimicgen.fast_train``."""
+    exe = [_bin("lerobot-train")] if spec.engine == "lerobot" else [sys.executable, "-m", "softmimicgen.fast_train"]
     cmd = [
-        _bin("lerobot-train"),
+        *exe,
         f"--env.discover_packages_path={LEROBOT_PLUGIN}",
         f"--dataset.repo_id={spec.repo_id}",
         f"--dataset.root={spec.dataset_root}",
@@ -151,7 +156,7 @@ def train(spec: TrainSpec, seed: int, output_dir: str | Path, log_file: str | Pa
                               env=subprocess_env())
     if proc.returncode != 0:
         tail = Path(log_path).read_text()[-3000:]
-        raise subprocess.CalledProcessError(proc.returncode, "lerobot-train", output=tail)
+        raise subprocess.CalledProcessError(proc.returncode, spec.engine, output=tail)
     return output_dir
 
 
@@ -169,7 +174,14 @@ def list_checkpoints(output_dir: str | Path) -> list[tuple[int, Path]]:
 # --------------------------------------------------------------------------------------------------------------------
 @dataclass
 class EvalSpec:
-    """Evaluation protocol: ``n_episodes`` rollouts with seeds ``eval_seed + i`` in ``task`` on ``distribution``."""
+    """Evaluation protocol: ``n_episodes`` rollouts with seeds ``eval_seed + i`` in ``task`` on ``distribution``.
+
+    ``batch_size``: rollouts run at the same time. The built-in evaluation (:func:`evaluate_checkpoint`) runs them
+    in that many worker processes, one episode at a time each, with every RNG (python, numpy, torch) re-seeded
+    with the episode's seed before the episode - so every episode's result depends on its seed only, never on the
+    batch size, the worker count or the order. ``eval_cli_command`` passes it as ``--eval.batch_size`` (a
+    vectorised env in lerobot-eval).
+    """
 
     task: str
     n_episodes: int = 50
@@ -181,19 +193,11 @@ class EvalSpec:
     policy_overrides: dict[str, Any] = field(default_factory=dict)
 
 
-def evaluate_checkpoint(checkpoint: str | Path, spec: EvalSpec, device: str = "cpu") -> dict[str, Any]:
-    """Roll out a saved policy (``pretrained_model`` dir) in the task env through the lerobot env plugin.
-
-    Returns ``{"success_rate": float in [0, 1], "successes": [bool], "seeds": [int]}``. The torch RNG is seeded
-    with ``eval_seed`` so stochastic policies give the same result every time.
-    """
-    import torch
+def _load_for_eval(checkpoint: str | Path, spec: EvalSpec, device: str) -> tuple[Any, ...]:
+    """(env config, policy, env pre/post-processors, policy pre/post-processors) as lerobot-eval builds them."""
     from lerobot.configs import PreTrainedConfig
-    from lerobot.envs.factory import make_env, make_env_pre_post_processors
-    from lerobot.envs.utils import close_envs
+    from lerobot.envs.factory import make_env_pre_post_processors
     from lerobot.policies.factory import make_policy, make_pre_post_processors
-    from lerobot.scripts.lerobot_eval import eval_policy
-    from lerobot.utils.random_utils import set_seed
 
     import softmimicgen.lerobot_plugin  # noqa: F401 - registers env + policy
     from softmimicgen.sim.envs.lerobot_env import SoftMimicGenEnvConfig
@@ -205,28 +209,97 @@ def evaluate_checkpoint(checkpoint: str | Path, spec: EvalSpec, device: str = "c
     policy_cfg.device = device
     for key, value in spec.policy_overrides.items():
         setattr(policy_cfg, key, value)
-    set_seed(spec.eval_seed)
-    envs = make_env(env_cfg, n_envs=spec.batch_size)
+    policy = make_policy(policy_cfg, env_cfg=env_cfg)
+    policy.eval()
+    pre, post = make_pre_post_processors(
+        policy_cfg=policy_cfg, pretrained_path=str(checkpoint),
+        preprocessor_overrides={"device_processor": {"device": device}},
+    )
+    env_pre, env_post = make_env_pre_post_processors(env_cfg=env_cfg, policy_cfg=policy_cfg)
+    return env_cfg, policy, env_pre, env_post, pre, post
+
+
+def vector_eval(checkpoint: str | Path, spec: EvalSpec, *, use_async: bool = False, device: str = "cpu",
+                return_episode_data: bool = False) -> dict[str, Any]:
+    """What ``lerobot-eval`` does, in this process: one vector env of ``spec.batch_size`` envs (gymnasium
+    SAME_STEP autoreset, lerobot's default), the global seed set once to ``eval_seed``, ``eval_policy`` over
+    ``n_episodes`` seeds ``eval_seed + i``. Returns lerobot's info dict (``per_episode``, ``episodes`` when
+    ``return_episode_data``)."""
+    import torch
+    from lerobot.envs.factory import make_env
+    from lerobot.envs.utils import close_envs
+    from lerobot.scripts.lerobot_eval import eval_policy
+    from lerobot.utils.random_utils import set_seed
+
+    env_cfg, policy, env_pre, env_post, pre, post = _load_for_eval(checkpoint, spec, device)
+    envs = make_env(env_cfg, n_envs=spec.batch_size, use_async_envs=use_async)
     try:
-        policy = make_policy(policy_cfg, env_cfg=env_cfg)
-        policy.eval()
-        pre, post = make_pre_post_processors(
-            policy_cfg=policy_cfg, pretrained_path=str(checkpoint),
-            preprocessor_overrides={"device_processor": {"device": device}},
-        )
-        env_pre, env_post = make_env_pre_post_processors(env_cfg=env_cfg, policy_cfg=policy_cfg)
         vec_env = next(iter(next(iter(envs.values())).values()))
+        set_seed(spec.eval_seed)
         with torch.no_grad():
-            info = eval_policy(vec_env, policy, env_pre, env_post, pre, post, n_episodes=spec.n_episodes,
-                               start_seed=spec.eval_seed)
+            return eval_policy(vec_env, policy, env_pre, env_post, pre, post, n_episodes=spec.n_episodes,
+                               start_seed=spec.eval_seed, return_episode_data=return_episode_data)
     finally:
         close_envs(envs)
-    episodes = info["per_episode"][: spec.n_episodes]
-    successes = [bool(e["success"]) for e in episodes]
+
+
+def _rollout_episodes(checkpoint: str, spec: EvalSpec, seeds: list[int], device: str) -> list[dict[str, Any]]:
+    """Run the episodes ``seeds`` one by one (a 1-env vector env) through lerobot's ``eval_policy``; RNGs are
+    re-seeded with each episode's seed. Returns ``[{"seed", "success"}]``."""
+    import torch
+    from lerobot.envs.factory import make_env
+    from lerobot.envs.utils import close_envs
+    from lerobot.scripts.lerobot_eval import eval_policy
+    from lerobot.utils.random_utils import set_seed
+
+    env_cfg, policy, env_pre, env_post, pre, post = _load_for_eval(checkpoint, spec, device)
+    envs = make_env(env_cfg, n_envs=1)
+    out: list[dict[str, Any]] = []
+    try:
+        vec_env = next(iter(next(iter(envs.values())).values()))
+        for seed in seeds:
+            set_seed(seed)
+            with torch.no_grad():
+                info = eval_policy(vec_env, policy, env_pre, env_post, pre, post, n_episodes=1, start_seed=seed,
+                                   return_episode_data=False)
+            episode = info["per_episode"][0]
+            out.append({"seed": int(seed), "success": bool(episode["success"])})
+    finally:
+        close_envs(envs)
+    return out
+
+
+def _rollout_worker(args: tuple[str, EvalSpec, list[int], str]) -> list[dict[str, Any]]:
+    import torch
+
+    torch.set_num_threads(1)
+    return _rollout_episodes(*args)
+
+
+def evaluate_checkpoint(checkpoint: str | Path, spec: EvalSpec, device: str = "cpu") -> dict[str, Any]:
+    """Roll out a saved policy (``pretrained_model`` dir) in the task env through the lerobot env plugin.
+
+    Episodes ``eval_seed + i`` (i < n_episodes) run in ``spec.batch_size`` worker processes (in this process when
+    1), each episode alone with all RNGs seeded by its seed: the result is the same for every batch size.
+    Returns ``{"success_rate": float in [0, 1], "successes": [bool], "seeds": [int]}`` in seed order.
+    """
+    seeds = [spec.eval_seed + i for i in range(spec.n_episodes)]
+    workers = max(1, min(int(spec.batch_size), len(seeds)))
+    if workers == 1:
+        episodes = _rollout_episodes(str(checkpoint), spec, seeds, device)
+    else:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        chunks = [seeds[w::workers] for w in range(workers)]  # interleaved: similar episode mix per worker
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+            parts = pool.map(_rollout_worker, [(str(checkpoint), spec, chunk, device) for chunk in chunks])
+            episodes = sorted((e for part in parts for e in part), key=lambda e: e["seed"])
+    successes = [e["success"] for e in episodes]
     return {
         "success_rate": float(np.mean(successes)) if successes else 0.0,
         "successes": successes,
-        "seeds": [int(e["seed"]) for e in episodes],
+        "seeds": [e["seed"] for e in episodes],
     }
 
 
@@ -403,6 +476,22 @@ def lowdim_input_features(root: str | Path) -> dict[str, dict[str, Any]]:
     return out
 
 
+def image_input_features(root: str | Path) -> dict[str, dict[str, Any]]:
+    """``--policy.input_features`` value for an image policy: ``observation.state`` and every camera, no
+    ``observation.environment_state`` (simulator object nodes must not reach an image policy - the paper's
+    setting). Camera shapes are channels-first, as lerobot's loader returns them."""
+    feats = dataset_info(root)["features"]
+    out = {"observation.state": {"type": "STATE", "shape": list(feats["observation.state"]["shape"])}}
+    for key, ft in feats.items():
+        if key.startswith("observation.images.") and ft.get("dtype") in ("image", "video"):
+            h, w, c = ft["shape"]
+            out[key] = {"type": "VISUAL", "shape": [c, h, w]}
+    if len(out) == 1:
+        raise ValueError(f"{root} has no camera features (observation.images.*): record with cameras for the "
+                         "paper profile, or use a low-dim profile")
+    return out
+
+
 def make_specs(
     dataset_root: str | Path,
     task: str,
@@ -416,9 +505,13 @@ def make_specs(
     batch_size: int | None = None,
     device: str | None = None,
     task_kwargs: dict[str, Any] | None = None,
+    engine: str | None = None,
+    eval_batch_size: int = 1,
 ) -> tuple[TrainSpec, EvalSpec]:
     """Train/eval specs for ``policy`` (``bc_rnn_gmm`` | ``diffusion``) under a profile; None = the preset's value.
-    ``task_kwargs`` go to the task constructor at evaluation (e.g. ``{"cameras": []}`` to skip rendering)."""
+    ``task_kwargs`` go to the task constructor at evaluation (e.g. ``{"cameras": []}`` to skip rendering).
+    ``engine``: ``fast`` | ``lerobot`` (default: fast for the low-dim profiles). ``eval_batch_size``: parallel
+    rollout workers (results do not depend on it)."""
     from softmimicgen.policies.presets import load_preset, policy_flags
 
     prof = PROFILES[profile]
@@ -428,6 +521,8 @@ def make_specs(
     overrides: dict[str, Any] = {}
     if prof["lowdim"]:
         overrides["input_features"] = lowdim_input_features(dataset_root)
+    else:
+        overrides["input_features"] = image_input_features(dataset_root)
     flags = policy_flags(preset_name, device=device, overrides=overrides)
     train_spec = TrainSpec(
         dataset_root=str(dataset_root),
@@ -436,12 +531,14 @@ def make_specs(
         eval_freq=eval_freq or preset.eval_freq,
         repo_id=f"local/{Path(dataset_root).name}",
         batch_size=batch_size,
+        engine=engine or ("fast" if prof["lowdim"] else "lerobot"),
     )
     eval_spec = EvalSpec(
         task=task,
         n_episodes=n_episodes or preset.eval_episodes,
         eval_seed=eval_seed,
         cameras="none" if prof["lowdim"] else "all",
+        batch_size=eval_batch_size,
         policy_overrides=dict(preset.eval_policy),
         task_kwargs=dict(task_kwargs or {}),
     )

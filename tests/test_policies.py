@@ -311,3 +311,46 @@ def test_image_bc_rnn_gmm_train_and_eval(tmp_path):
     assert "observation.images.top" in cfg["input_features"]
     res = evaluate_checkpoint(ckpt, EvalSpec(task="toy_reach", n_episodes=1, task_kwargs=kwargs))
     assert len(res["successes"]) == 1
+
+
+# --- per-episode noise (batch-independent sampling) -------------------------------------------------------------
+def test_per_episode_noise_does_not_depend_on_the_batch():
+    """Row b of a batch gets the same samples as the same observation alone: seeded from the first observation."""
+    torch.manual_seed(0)
+    policy = BCRNNGMMPolicy(lowdim_config(gmm_low_noise_eval=False))
+    obs = {"observation.state": torch.randn(3, 4), "observation.environment_state": torch.randn(3, 3)}
+    policy.reset()
+    batched = torch.stack([policy.select_action(obs) for _ in range(5)])  # (T, 3, A)
+    for b in range(3):
+        policy.reset()
+        torch.manual_seed(123 + b)  # the global RNG must not matter
+        alone = torch.stack([policy.select_action({k: v[b : b + 1] for k, v in obs.items()}) for _ in range(5)])
+        torch.testing.assert_close(alone[:, 0], batched[:, b], atol=1e-5, rtol=1e-5)
+    assert not torch.allclose(batched[:, 0], batched[:, 1])
+    policy.config.eval_noise = "global"
+    policy.reset()
+    torch.manual_seed(0)
+    first = policy.select_action(obs)
+    policy.reset()
+    torch.manual_seed(1)
+    assert not torch.allclose(first, policy.select_action(obs))
+
+
+def test_paper_profile_preset_and_image_inputs(tmp_path):
+    from softmimicgen.training import image_input_features
+
+    assert load_preset("diffusion_paper").policy["down_dims"] == [512, 1024, 2048]
+    meta = tmp_path / "meta"
+    meta.mkdir()
+    feats = {"observation.state": {"dtype": "float32", "shape": [15]},
+             "observation.environment_state": {"dtype": "float32", "shape": [39]},
+             "observation.images.agentview": {"dtype": "video", "shape": [84, 84, 3]},
+             "action": {"dtype": "float32", "shape": [10]}}
+    (meta / "info.json").write_text(json.dumps({"features": feats}))
+    got = image_input_features(tmp_path)
+    assert got == {"observation.state": {"type": "STATE", "shape": [15]},
+                   "observation.images.agentview": {"type": "VISUAL", "shape": [3, 84, 84]}}
+    del feats["observation.images.agentview"]
+    (meta / "info.json").write_text(json.dumps({"features": feats}))
+    with pytest.raises(ValueError, match="no camera"):
+        image_input_features(tmp_path)

@@ -1,13 +1,16 @@
 # Diffusion Policy (Chi et al. 2023, CNN-based) on lerobot's `diffusion` policy, paper settings (GPU scale).
 # lerobot 0.6.1 defaults differ (horizon 64, 32 action steps, ImageNet download, batch norm): set explicitly.
-# EMA is not available in lerobot 0.6.1. DDPM 100 steps for training; evaluation overrides to DDIM (eval_policy).
+# U-Net widths 512/1024/2048 as Chi et al.'s image U-Net (~256M parameters, lerobot's default widths).
+# Inputs: observation.state + cameras only (training.image_input_features; no environment_state).
+# EMA is not available in lerobot 0.6.1 (no EMA field in DiffusionConfig nor in lerobot-train).
+# DDPM 100 steps for training; evaluation overrides to DDIM (eval_policy).
 policy:
   type: diffusion
   n_obs_steps: 2
   horizon: 16
   n_action_steps: 8
   drop_n_last_frames: 7
-  down_dims: [256, 512, 1024]
+  down_dims: [512, 1024, 2048]
   use_group_norm: true
   pretrained_backbone_weights: null
   crop_shape: [76, 76]

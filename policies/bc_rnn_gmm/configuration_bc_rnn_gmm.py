@@ -32,6 +32,12 @@ class BCRNNGMMConfig(PreTrainedConfig):
         gmm_low_noise_eval: at inference use ``gmm_eval_std`` for every component (robomimic's low-noise eval).
         gmm_eval_mode: ``"sample"`` (sample a component, then its Gaussian) or ``"mode"`` (mean of the most likely
             component; deterministic).
+        eval_noise: where ``select_action`` draws its samples from. ``"per_episode"``: one generator per batch row,
+            seeded at the first step after ``reset()`` from a hash of that row's first observation and
+            ``eval_noise_seed`` - an episode then gets the same random numbers whatever the batch it runs in (a
+            vectorised ``lerobot-eval --eval.batch_size=N`` scores each seed as ``batch_size=1`` does);
+            ``"global"``: torch's global RNG (the draws depend on the batch composition).
+        eval_noise_seed: mixed into the per-episode seeds.
         vision_backbone: torchvision ResNet name; ``pretrained_backbone_weights`` None = random init (no download).
         spatial_softmax_num_keypoints: keypoints per camera (2 coordinates each).
         image_feature_dim: per-camera feature size after the linear layer on the keypoints.
@@ -65,6 +71,8 @@ class BCRNNGMMConfig(PreTrainedConfig):
     gmm_low_noise_eval: bool = True
     gmm_eval_std: float = 1e-4
     gmm_eval_mode: str = "sample"
+    eval_noise: str = "per_episode"
+    eval_noise_seed: int = 0
 
     # Vision
     vision_backbone: str = "resnet18"
@@ -84,6 +92,8 @@ class BCRNNGMMConfig(PreTrainedConfig):
         super().__post_init__()
         if self.gmm_eval_mode not in ("sample", "mode"):
             raise ValueError(f"gmm_eval_mode must be 'sample' or 'mode', got {self.gmm_eval_mode!r}")
+        if self.eval_noise not in ("per_episode", "global"):
+            raise ValueError(f"eval_noise must be 'per_episode' or 'global', got {self.eval_noise!r}")
         if self.seq_length < 1 or self.rnn_horizon < 1 or self.gmm_num_modes < 1:
             raise ValueError("seq_length, rnn_horizon and gmm_num_modes must be >= 1")
         if self.gmm_min_std <= 0:

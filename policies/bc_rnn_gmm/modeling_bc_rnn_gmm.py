@@ -9,6 +9,8 @@ All tensors here are normalized by the lerobot pre/post-processors (actions in [
 
 from __future__ import annotations
 
+import hashlib
+import math
 from typing import Any
 
 import torch
@@ -134,9 +136,19 @@ def gmm_distribution(means: Tensor, std: Tensor, logits: Tensor) -> MixtureSameF
     return MixtureSameFamily(Categorical(logits=logits), Independent(Normal(means, std), 1))
 
 
+_HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
+
+
 def gmm_log_prob(means: Tensor, std: Tensor, logits: Tensor, actions: Tensor) -> Tensor:
-    """log p(actions) (...,) under the GMM, in nats."""
-    return gmm_distribution(means, std, logits).log_prob(actions)
+    """log p(actions) (...,) under the GMM, in nats.
+
+    Written out (log-softmax weights + diagonal Gaussian log-densities, log-sum-exp over modes) rather than through
+    ``torch.distributions``: the same value as ``gmm_distribution(...).log_prob`` without its argument validation
+    and wrapper objects, about a third of the tiny preset's step time.
+    """
+    z = (actions.unsqueeze(-2) - means) / std  # (..., K, A)
+    comp = -0.5 * z.square().sum(-1) - std.log().sum(-1) - means.shape[-1] * _HALF_LOG_2PI  # (..., K)
+    return torch.logsumexp(comp + torch.log_softmax(logits, dim=-1), dim=-1)
 
 
 class BCRNNGMMModel(nn.Module):
@@ -196,6 +208,7 @@ class BCRNNGMMPolicy(PreTrainedPolicy):
         """Call at every environment reset: clears the LSTM state and the step counter."""
         self._rnn_state: tuple[Tensor, Tensor] | None = None
         self._step = 0
+        self._generators: list[torch.Generator] | None = None
 
     def _obs_keys(self) -> list[str]:
         return self.model.encoder.low_dim_keys + self.model.encoder.image_keys
@@ -220,6 +233,8 @@ class BCRNNGMMPolicy(PreTrainedPolicy):
         self.eval()
         if self._step % self.config.rnn_horizon == 0:
             self._rnn_state = None  # robomimic: fresh LSTM state every rnn_horizon steps
+        if self._step == 0 and self.config.eval_noise == "per_episode":
+            self._generators = episode_generators(batch, self._obs_keys(), self.config.eval_noise_seed)
         obs = {k: batch[k][:, None] for k in self._obs_keys()}
         features = self.model.encode_sequence(obs)
         (means, std, logits), self._rnn_state = self.model(features, self._rnn_state)
@@ -230,13 +245,39 @@ class BCRNNGMMPolicy(PreTrainedPolicy):
             return means[torch.arange(means.shape[0]), best]
         if self.config.gmm_low_noise_eval:
             std = torch.full_like(std, self.config.gmm_eval_std)
-        return gmm_distribution(means, std, logits).sample()
+        if self._generators is None or len(self._generators) != means.shape[0]:
+            return gmm_distribution(means, std, logits).sample()
+        return sample_gmm_rows(means, std, logits, self._generators)
 
     def _save_pretrained(self, save_directory, state_dict: dict[str, Tensor] | None = None) -> None:
         # safetensors rejects tensors sharing storage (the LSTM's flat weights): save independent copies.
         if state_dict is None:
             state_dict = {k: v.detach().clone().contiguous() for k, v in self.state_dict().items()}
         super()._save_pretrained(save_directory, state_dict=state_dict)
+
+
+def episode_generators(batch: dict[str, Tensor], keys: list[str], seed: int = 0) -> list[torch.Generator]:
+    """One CPU generator per batch row, seeded from a hash of the row's observation (``keys``) and ``seed``: the
+    same first observation (the same episode seed) gives the same random stream in any batch."""
+    gens = []
+    rows = batch[keys[0]].shape[0]
+    for b in range(rows):
+        digest = hashlib.blake2b(str(seed).encode(), digest_size=8)
+        for k in keys:
+            digest.update(batch[k][b].detach().to("cpu", torch.float32).contiguous().numpy().tobytes())
+        gens.append(torch.Generator().manual_seed(int.from_bytes(digest.digest(), "little") & (2**63 - 1)))
+    return gens
+
+
+def sample_gmm_rows(means: Tensor, std: Tensor, logits: Tensor, generators: list[torch.Generator]) -> Tensor:
+    """One GMM sample per row (means/std (B, K, A), logits (B, K)), row b drawn with ``generators[b]``."""
+    probs = torch.softmax(logits.float(), dim=-1).cpu()
+    out = []
+    for b, gen in enumerate(generators):
+        k = int(torch.multinomial(probs[b], 1, generator=gen))
+        noise = torch.randn(means.shape[-1], generator=gen).to(means.device, means.dtype)
+        out.append(means[b, k] + std[b, k] * noise)
+    return torch.stack(out)
 
 
 def num_parameters(module: nn.Module) -> int:

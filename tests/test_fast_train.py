@@ -1,0 +1,136 @@
+"""The in-memory training path (``softmimicgen.fast_train`` / ``softmimicgen train``) against lerobot-train.
+
+Fast tests build lerobot-train's own DataLoader next to the fast path on a small toy_reach dataset and compare
+batches and losses; the ``slow`` ones run the real ``lerobot-train`` / ``lerobot-eval`` CLIs for a few steps.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+from pathlib import Path
+
+import pytest
+import torch
+from lerobot.datasets import EpisodeAwareSampler
+from softmimicgen.policies.presets import policy_flags
+
+from softmimicgen.fast_train import LEROBOT_PLUGIN, fast_train, make_trainer, parse_train_config, train_flags
+from softmimicgen.training import (
+    EvalSpec,
+    eval_cli_command,
+    evaluate_checkpoint,
+    list_checkpoints,
+    lowdim_input_features,
+    record_scripted_dataset,
+    subprocess_env,
+)
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+PRESETS = ("bc_rnn_gmm_tiny", "diffusion_tiny")
+
+
+@pytest.fixture(scope="module")
+def toy_data(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("fast") / "toy"
+    return record_scripted_dataset("toy_reach", root, 6, repo_id="local/toy", distribution="target")
+
+
+def _flags(data: Path, preset: str, out: Path, steps: int = 6, **kw) -> list[str]:
+    flags = policy_flags(preset, overrides={"input_features": lowdim_input_features(data), **kw})
+    return train_flags(data, flags, steps=steps, seed=3, output_dir=out, batch_size=8, save_freq=steps, log_freq=1)
+
+
+def _lerobot_loader(trainer) -> torch.utils.data.DataLoader:
+    """lerobot-train's DataLoader for the trainer's dataset (same sampler arguments as lerobot_train.py)."""
+    ds, cfg = trainer.dataset, trainer.cfg
+    sampler = EpisodeAwareSampler(ds.meta.episodes["dataset_from_index"], ds.meta.episodes["dataset_to_index"],
+                                  episode_indices_to_use=ds.episodes,
+                                  drop_n_last_frames=getattr(cfg.policy, "drop_n_last_frames", 0), shuffle=True,
+                                  seed=cfg.seed, absolute_to_relative_idx=ds.absolute_to_relative_idx)
+    return torch.utils.data.DataLoader(ds, batch_size=cfg.batch_size, sampler=sampler, num_workers=0)
+
+
+@pytest.mark.parametrize("preset", PRESETS)
+@pytest.mark.parametrize("normalize", ["once", "per_batch"])
+def test_fast_batches_and_losses_equal_lerobot(toy_data, tmp_path, preset, normalize):
+    """A whole epoch (the last batch is partial) plus the next one: same rows, same tensors (padding flags
+    included), same normalised values and the same loss as lerobot's DataLoader + preprocessor."""
+    trainer = make_trainer(parse_train_config(_flags(toy_data, preset, tmp_path / "o")), normalize=normalize)
+    loader = _lerobot_loader(trainer)
+    reference = [b for _ in range(2) for b in loader]  # two epochs
+    assert len(reference[0]["index"]) == 8 and len(reference[len(loader) - 1]["index"]) < 8
+    keys = [*trainer.policy.config.input_features, "action"]
+    for ref in reference:
+        fast = trainer.next_batch()
+        torch.testing.assert_close(fast["index"], ref["index"], rtol=0, atol=0)
+        for k in trainer.frames.delta_indices:
+            assert torch.equal(fast[f"{k}_is_pad"], ref[f"{k}_is_pad"]), k
+        ref_n = trainer.preprocessor(ref)
+        fast_n = fast  # normalised: once in memory, or per batch by the same preprocessor
+        for k in keys:
+            torch.testing.assert_close(fast_n[k], ref_n[k], rtol=1e-6, atol=1e-6)
+        torch.manual_seed(0)
+        loss_fast, _ = trainer.policy.forward(fast_n)
+        torch.manual_seed(0)
+        loss_ref, _ = trainer.policy.forward(ref_n)
+        torch.testing.assert_close(loss_fast, loss_ref, rtol=1e-5, atol=1e-5)
+    assert any(bool(ref["action_is_pad"].any()) for ref in reference)  # episode ends were sampled
+
+
+def test_fast_checkpoint_reloads_and_acts_identically(toy_data, tmp_path):
+    from lerobot.policies.factory import get_policy_class, make_pre_post_processors
+
+    out = tmp_path / "run"
+    trainer = fast_train(parse_train_config(_flags(toy_data, "bc_rnn_gmm_tiny", out, steps=4)))
+    assert [s for s, _ in list_checkpoints(out)] == [4]
+    ckpt = out / "checkpoints" / "last" / "pretrained_model"
+    assert (out / "checkpoints" / "000004" / "training_state").is_dir()
+    assert json.loads((out / "fast_train.json").read_text())["steps"] == 4
+    loaded = get_policy_class("bc_rnn_gmm").from_pretrained(ckpt)
+    pre, post = make_pre_post_processors(loaded.config, pretrained_path=str(ckpt))
+    obs = {k: torch.randn(3, *ft.shape) for k, ft in trainer.policy.config.input_features.items()}
+    actions = []
+    for policy in (trainer.policy, loaded):
+        policy.eval()
+        policy.reset()
+        torch.manual_seed(5)
+        actions.append([post(policy.select_action(trainer.preprocessor(dict(obs)))) for _ in range(12)])
+    for a, b in zip(*actions, strict=True):
+        torch.testing.assert_close(a, b)
+    reloaded, original = pre(dict(obs)), trainer.preprocessor(dict(obs))
+    torch.testing.assert_close(reloaded["observation.state"], original["observation.state"])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("preset", PRESETS)
+def test_fast_train_reproduces_lerobot_train_losses(toy_data, tmp_path, preset):
+    """The same flags and seed: lerobot-train's logged per-step losses equal the fast path's (3 decimals)."""
+    steps = 5
+    flags = _flags(toy_data, preset, tmp_path / "lerobot", steps=steps)
+    cmd = [str(Path(os.sys.executable).parent / "lerobot-train"), f"--env.discover_packages_path={LEROBOT_PLUGIN}",
+           *flags]
+    proc = subprocess.run(cmd, env=subprocess_env(), capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    logged = [float(x) for x in re.findall(r"\bloss:(-?[0-9.]+)", proc.stdout + proc.stderr)]
+    assert len(logged) == steps
+    trainer = fast_train(parse_train_config(_flags(toy_data, preset, tmp_path / "fast", steps=steps)))
+    assert [round(x, 3) for x in trainer.losses] == pytest.approx(logged, abs=1.5e-3)
+
+
+@pytest.mark.slow
+def test_lerobot_eval_scores_fast_checkpoint_like_builtin_eval(toy_data, tmp_path):
+    out = tmp_path / "run"
+    fast_train(parse_train_config(_flags(toy_data, "bc_rnn_gmm_tiny", out, steps=4)))
+    ckpt = out / "checkpoints" / "last" / "pretrained_model"
+    spec = EvalSpec(task="toy_reach", n_episodes=3, eval_seed=1000, cameras="none")
+    proc = subprocess.run(eval_cli_command(ckpt, spec, tmp_path / "eval"), env=subprocess_env(),
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    info = json.loads((tmp_path / "eval" / "eval_info.json").read_text())
+    cli = info["per_task"][0]["metrics"]["successes"]
+    builtin = evaluate_checkpoint(ckpt, spec)
+    assert builtin["seeds"] == [1000, 1001, 1002]
+    assert [bool(s) for s in cli] == builtin["successes"]
