@@ -7,6 +7,11 @@ Poisson 0.403, thickness 0.5 mm, bending, contact solref 3 ms, radius 4 mm) lies
 centred at ``TOWEL_CENTER``. Its grid ``ix`` axis points away from the robots: the near edge is ``ix = 0``, the far
 edge ``ix = 14``; the left arm's corner is ``(0, 14)``, the right arm's ``(0, 0)`` (flat index ``ix * 15 + iy``).
 
+Why this layout: pointing straight down, the YAM's grasp site reaches 0.04-0.50 m from its base at table height
+(0.07-0.46 m at 10 cm; ``joint4`` hits its limit beyond). With the arms 0.68 m apart and the 0.28 m towel's near edge
+level with their bases, every D' corner path (near corner to far corner, 0.24-0.32 m) stays within 0.09-0.48 m of
+its arm's base.
+
 Both arms grasp their near corner (attach-on-close by default), carry it on an arc over the towel to just beyond the
 far corner on the same side, lay it down, release, and retract upwards. The towel creases along the grid line
 ``ix = 7``.
@@ -20,8 +25,8 @@ Distributions:
 Success (checked at the final step, after the demonstrator's hold):
 
 * mean distance between mirrored vertex pairs ``(ix, iy)`` / ``(14 - ix, iy)`` (``ix < 7``) below
-  ``fold_threshold`` (default 0.02 m; a clean fold gives ~1-3 mm (towel self-collision is off, see below), an
-  unfolded towel ~0.15 m, a fold that creased one grid line off ~2.6 cm);
+  ``fold_threshold`` (default 0.02 m; a clean fold gives 0-2 mm (towel self-collision is off, see below), an
+  unfolded towel ~0.15 m, a fold that creased one grid line off 2-3.5 cm);
 * the towel lying low (every vertex below 3 cm) and at rest (every vertex slower than 5 cm/s);
 * both grippers open (command <= 0.3 and measured closure < 0.5) and released (no attachment), no finger touching the
   towel (pinch mode: a towel still hanging on a finger fails);
