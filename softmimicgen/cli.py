@@ -117,6 +117,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     x = sub.add_parser("registration-demo", help="warp a trajectory onto a deformed towel; writes a picture")
     x.add_argument("--output", default="outputs/registration_demo")
+
+    t = sub.add_parser("train", help="train a policy (lerobot's, in-memory data: fast on CPU); lerobot checkpoints")
+    from softmimicgen.train_cli import add_train_arguments
+
+    add_train_arguments(t)
     return p
 
 
@@ -349,6 +354,13 @@ def cmd_registration_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_train(args: argparse.Namespace) -> int:
+    """``softmimicgen train``: see :mod:`softmimicgen.train_cli`."""
+    from softmimicgen.train_cli import cmd_train as run
+
+    return run(args)
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     """Record one source demo, generate a small dataset with the workers, print the summary, write pictures."""
     import shutil
@@ -410,6 +422,7 @@ COMMANDS = {
     "pull": cmd_pull,
     "gallery": cmd_gallery,
     "registration-demo": cmd_registration_demo,
+    "train": cmd_train,
 }
 
 

@@ -134,3 +134,18 @@ def test_lerobot_eval_scores_fast_checkpoint_like_builtin_eval(toy_data, tmp_pat
     builtin = evaluate_checkpoint(ckpt, spec)
     assert builtin["seeds"] == [1000, 1001, 1002]
     assert [bool(s) for s in cli] == builtin["successes"]
+
+
+def test_softmimicgen_train_cli(toy_data, tmp_path, capsys):
+    from softmimicgen.cli import main
+
+    out = tmp_path / "cli"
+    argv = ["train", f"--dataset={toy_data}", "--policy=diffusion", "--steps=3", "--seed=1", f"--output={out}",
+            "--batch_size=4", "--set", "horizon=8"]
+    assert main(argv) == 0
+    assert "trained 3 steps" in capsys.readouterr().out
+    cfg = json.loads((out / "checkpoints" / "last" / "pretrained_model" / "config.json").read_text())
+    assert cfg["type"] == "diffusion" and set(cfg["input_features"]) == {"observation.state",
+                                                                         "observation.environment_state"}
+    assert main(argv) == 2  # the output exists and --overwrite was not given
+    assert main([*argv, "--overwrite", "--preset=bc_rnn_gmm_tiny"]) == 2  # preset of another policy type
