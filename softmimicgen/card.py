@@ -49,12 +49,13 @@ def task_distributions_text(task: str | None) -> str | None:
     except Exception:  # noqa: BLE001 - a third-party or broken task: the card just leaves the paragraph out
         return None
     match = re.search(r"^Distributions:?\s*\n(.*?)(?:\n\s*\n(?=\S)(?![*-] )|\Z)", doc, flags=re.S | re.M)
-    return match.group(1).strip() if match else None
+    return match.group(1).strip().replace("``", "`") if match else None
 
 
 def _scene_parameters(scene: dict[str, Any]) -> dict[str, Any]:
-    """Scene metadata minus bookkeeping (node index lists): what defines D' for this dataset."""
-    return {k: v for k, v in scene.items() if not k.endswith("_indices") and k not in ("task", "fps")}
+    """Scene metadata minus bookkeeping (node index lists, robot assembly): what defines D' for this dataset."""
+    skip = ("task", "fps", "robot", "robots", "end_effectors")
+    return {k: v for k, v in scene.items() if not k.endswith("_indices") and k not in skip}
 
 
 def _fmt(x: Any, digits: int = 4) -> str:
@@ -96,7 +97,9 @@ def dataset_card(root: str | Path, repo_id: str, license: str = DEFAULT_LICENSE,
     lines += [what, ""]
 
     lines += ["## How it was made", ""]
-    rows = [("task", f"`{task}`"), ("robot", f"`{robot}`"), ("kind", kind)]
+    scene_robot = (side.get("scene") or {}).get("robot")
+    rows = [("task", f"`{task}`"), ("robot", f"`{robot}`" + (f" ({scene_robot})" if scene_robot else "")),
+            ("kind", kind)]
     if mode:
         rows.append(("mode", f"`{mode}` (soft: TPS on the simulator's nodes; soft-rpm: TPS-RPM on a point cloud; "
                              "mimicgen: rigid object frame)"))
