@@ -1,8 +1,8 @@
 """Diffusion Policy presets for lerobot's built-in ``diffusion`` policy (``configs/policy/diffusion_*.yaml``).
 
-``paper``: Chi et al. 2023 (horizon 16, 2 observation steps, 8 action steps, group norm, 76x76 random crop, no
-ImageNet download, DDPM 100 steps; DDIM 10 steps at evaluation). ``tiny``: a CPU model (U-Net 32/64, horizon 8,
-DDIM 5 steps) for tests and low-dim smoke runs.
+``paper``: Chi et al. 2023 (horizon 16, 2 observation steps, 8 action steps, U-Net 512/1024/2048, group norm,
+76x76 random crop, no ImageNet download, DDPM 100 steps for training and evaluation; no EMA: lerobot 0.6.1 has
+none). ``tiny``: a CPU model (U-Net 32/64, horizon 8, DDPM 50 steps, 12,000 training steps) for low-dim CPU runs.
 """
 
 from __future__ import annotations
@@ -22,12 +22,12 @@ def diffusion_flags(
 
 
 def diffusion_eval_overrides(preset: str = "paper") -> dict[str, Any]:
-    """Evaluation-time overrides (DDIM with few inference steps, for CPU rollouts)."""
+    """Evaluation-time overrides (the denoising chain used in rollouts)."""
     return eval_overrides(DIFFUSION_PRESETS.get(preset, preset))
 
 
 def diffusion_eval_flags(preset: str = "paper") -> list[str]:
-    """The same overrides as lerobot-eval flags (``--policy.noise_scheduler_type=DDIM ...``)."""
+    """The same overrides as lerobot-eval flags (``--policy.noise_scheduler_type=DDPM ...``)."""
     from .presets import to_flags
 
     return to_flags(diffusion_eval_overrides(preset))

@@ -172,7 +172,7 @@ def test_presets_parse():
     assert paper["use_group_norm"] is True and paper["pretrained_backbone_weights"] is None
     assert "--policy.pretrained_backbone_weights=null" in diffusion_flags("paper")
     assert "--policy.horizon=8" in diffusion_flags("tiny")
-    assert diffusion_eval_overrides("paper") == {"noise_scheduler_type": "DDIM", "num_inference_steps": 10}
+    assert diffusion_eval_overrides("paper") == {"noise_scheduler_type": "DDPM", "num_inference_steps": 100}
     assert "--policy.rnn_hidden_dim=1000" in policy_flags("bc_rnn_gmm_image")
     # the diffusion config accepts every preset field
     from lerobot.policies.diffusion.configuration_diffusion import DiffusionConfig

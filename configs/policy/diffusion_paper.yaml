@@ -3,7 +3,8 @@
 # U-Net widths 512/1024/2048 as Chi et al.'s image U-Net (~256M parameters, lerobot's default widths).
 # Inputs: observation.state + cameras only (training.image_input_features; no environment_state).
 # EMA is not available in lerobot 0.6.1 (no EMA field in DiffusionConfig nor in lerobot-train).
-# DDPM 100 steps for training; evaluation overrides to DDIM (eval_policy).
+# DDPM 100 steps for training and (as in Chi et al.'s simulation benchmarks) for evaluation: on CPU the tiny
+# preset lost half its success with DDIM 10 and all of it with DDIM 5 (see diffusion_tiny.yaml).
 policy:
   type: diffusion
   n_obs_steps: 2
@@ -22,8 +23,8 @@ policy:
   scheduler_warmup_steps: 500
   normalization_mapping: {VISUAL: MEAN_STD, STATE: MIN_MAX, ENV: MIN_MAX, ACTION: MIN_MAX}
 eval_policy:
-  noise_scheduler_type: DDIM
-  num_inference_steps: 10
+  noise_scheduler_type: DDPM
+  num_inference_steps: 100
 batch_size: 64
 steps: 200000
 eval_freq: 10000
