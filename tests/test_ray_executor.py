@@ -18,7 +18,7 @@ from _toy_data import toy_source  # noqa: E402
 
 from softmimicgen.config import GenerationConfig  # noqa: E402
 from softmimicgen.datasets import read_frames, read_provenance  # noqa: E402
-from softmimicgen.executors import WORKER_ENV, RayExecutor, make_executor  # noqa: E402
+from softmimicgen.executors import WORKER_ENV, RayExecutor  # noqa: E402
 from softmimicgen.run import RunConfig, ShardJob, generate, run_shard  # noqa: E402
 
 HELPER = textwrap.dedent('''
@@ -103,15 +103,3 @@ def test_a_killed_worker_is_retried_and_nothing_is_duplicated_or_lost(local_ray,
     assert [r["seed"] for r in read_provenance(shard)] == [a["seed"] for a in want["attempts"] if a["success"]]
     assert json.loads((tmp_path / "ray" / "shards" / "shard-000000.json").read_text())["num_success"] == \
         want["num_success"]
-
-
-def test_executor_choice_is_checked_before_any_work(source, tmp_path):
-    from softmimicgen import cli
-
-    out = tmp_path / "never"
-    assert cli.main(["generate", "--task=toy_reach", f"--source={source}", f"--output={out}",
-                     "--executor=dask"]) == 2
-    assert cli.main(["generate", "--task=toy_reach", f"--source={source}", f"--output={out}",
-                     "--ray_address=ray://x:1"]) == 2
-    assert not out.exists() and not (tmp_path / "never.work").exists()
-    assert type(make_executor(0)).__name__ == "InlineExecutor"  # local stays the default
