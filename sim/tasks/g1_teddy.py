@@ -15,8 +15,8 @@ Grasp: ``"attach"`` (default): attach-on-close driven by the hand's *command clo
 target between open and the power grasp, 0..1): at closure >= ``ATTACH_CLOSE`` (0.5) the teddy's interpolation node
 nearest the palm site within ``ATTACH_RADIUS`` (3.5 cm) is tied to the palm with a ``connect`` equality; it is
 released at closure <= ``ATTACH_OPEN`` (0.3). Both thresholds are in the dataset metadata (``grasp``). Physical
-finger contact (``grasp_mode="pinch"``: the hand geoms collide with the teddy) is available, but the Dex3 power grasp
-does not hold the soft teddy through the lift (see the report in ``docs/benchmarks.md``).
+finger contact (``grasp_mode="pinch"``: the hand geoms collide with the teddy) is available, but with this script the
+Dex3 power grasp only squashes the soft teddy against the table and it slips out on the lift (0/2 in D).
 
 Distributions:
 

@@ -7,9 +7,10 @@ pelvis at ``(-0.25, 0, -0.05)``, facing +x) at the table; a towel (:class:`~soft
 Grid axis ``ix`` points away from the robot in the flat reference, so the towel's near edge is ``ix = 0``: the right
 hand takes corner ``(0, 0)`` (flat index 0), the left hand corner ``(0, 9)`` (flat index 9).
 
-The crumple (``reset``): the flat towel (centre, yaw) is folded along ``k`` random lines - each fold reflects the part
-of the towel beyond the line over it and lifts it one layer (9 mm) - gets smooth random bumps (up to ``bump`` m) and
-settles for 0.6 s (towel alone, in a scratch copy of the scene; 2-5 ms of wall time, so nothing needs caching). The
+The crumple (``reset``): the flat towel (centre, yaw) is folded along grid lines (:func:`grid_fold` - each fold
+reflects the part of the towel beyond the line over it and lifts it one layer, 9 mm), gets three smooth random bumps
+(up to 1 cm in D, 2.5 cm in D') and settles for 0.6 s in a scratch copy of the scene (~0.4 s of wall time per reset
+on a loaded 2-core machine; not cached, as it is cheap against a 10 s episode). The
 corners the hands take are never folded across the towel's midline (folds run over the far part and the corners), so
 the left corner stays left of the right one.
 
@@ -108,11 +109,14 @@ class TableFrame(SceneObject):
 
 def grid_fold(u: np.ndarray, v: np.ndarray, lift: np.ndarray, kind: str, where, cut: float = 1.0,
               count: int = 10) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Fold a towel given by grid coordinates ``(u, v)`` (vertex units, flat index order) along a grid line, exactly
-    isometric for MuJoCo's grid triangulation (edges map onto edges of the same length): ``kind="x"`` folds every
-    vertex with ``u > where`` back over the line ``u = where``; ``kind="corner"`` folds the corner ``where = (cu, cv)``
-    (each 0 or ``count - 1``) over the diagonal line ``cut`` vertices in from it along both axes. Folded vertices are
-    lifted one layer (``LAYER`` metres) above the highest vertex under them."""
+    """Fold a towel given by grid coordinates ``(u, v)`` (vertex units, flat index order) along a line of its grid:
+    ``kind="x"`` folds every vertex with ``u > where`` back over the line ``u = where``; ``kind="corner"`` folds the
+    corner ``where = (cu, cv)`` (each 0 or ``count - 1``) over the 45-degree line ``cut`` vertices in from it along
+    both axes. Every grid edge keeps its length. MuJoCo's triangles are split along ``(u, v)-(u+1, v+1)``: a crease
+    along that direction (``kind="x"``, corners ``(n-1, 0)`` and ``(0, n-1)``) keeps every edge's length (an exact
+    isometry); a crease across it (corners ``(0, 0)``, ``(n-1, n-1)``) folds the diagonals crossing it onto
+    themselves, which the settle opens up again (a rounded crease). Folded vertices are lifted one layer
+    (``LAYER`` metres) above the highest vertex."""
     u, v, lift = u.copy(), v.copy(), lift.copy()
     if kind == "x":
         moved = u > where
