@@ -12,7 +12,8 @@ reflects the part of the towel beyond the line over it and lifts it one layer, 9
 (up to 1 cm in D, 2.5 cm in D') and settles for 0.6 s in a scratch copy of the scene (~0.4 s of wall time per reset
 on a loaded 2-core machine; not cached, as it is cheap against a 10 s episode). The
 corners the hands take are never folded across the towel's midline (folds run over the far part and the corners), so
-the left corner stays left of the right one.
+the left corner stays left of the right one; no fold moves the near strip (rows 0-2: the far part may land on top of
+it or beyond it), which holds the registration nodes (:meth:`G1TowelUnfoldTask.object_nodes`).
 
 The demonstrator: both hands come down over their corners, pinch (the ``pinch`` synergy, ramped over 0.3 s:
 attach-on-close on the command closure), lift the corners straight up 0.33 m so the towel hangs open from its near
@@ -27,8 +28,8 @@ Distributions:
 
 * ``"source"`` (D): mild crumples - the far third folded back over (along grid line ix = 6), bumps up to 1 cm;
   centre ``TOWEL_CENTER`` +- 1 cm, yaw +- 3 deg.
-* ``"target"`` (D'): stronger crumples - the far part folded back over the near part (along grid line ix = 4, 5 or 6 of
-  0-9) and one or two corner folds (2-4 vertices in, any corner), bumps up to 2.5 cm;
+* ``"target"`` (D'): stronger crumples - one or two far corners folded in (2-4 vertices), then the far part folded back
+  over the near part (along grid line ix = 4, 5 or 6 of 0-9), bumps up to 2.5 cm;
   centre +- 5 cm in x and y, yaw +- 30 deg.
 
 Success (checked at the final step): the towel's covered area (the union of its triangles projected on the table,
@@ -81,6 +82,8 @@ SHAKE = 0.04
 LOW = 0.01
 #: the palm sites must end at least this high above the table (metres)
 RETRACT_HEIGHT = 0.10
+#: grid rows (from the near edge) whose vertices are the towel's registration nodes
+REG_ROWS = 3
 #: one fold's layer lift (metres): two flex radii plus a millimetre
 LAYER = 0.009
 #: scene camera (world, metres)
@@ -178,8 +181,9 @@ def _subtasks(arm: str) -> tuple[SubtaskSpec, ...]:
 
 @register_task("g1_towel_unfold")
 class G1TowelUnfoldTask(ComposedTaskEnv):
-    """Unfold a crumpled towel with both G1 hands. Objects: ``"towel"`` (100 nodes, flat grid index ``ix * 10 + iy``),
-    ``"table"`` (a fixed frame)."""
+    """Unfold a crumpled towel with both G1 hands. Objects: ``"towel"`` (registration nodes: the 30 vertices of rows
+    ``ix = 0..2``, flat grid index ``ix * 10 + iy``; ``observation.environment_state``: all 100), ``"table"`` (a fixed
+    frame)."""
 
     name = "g1_towel_unfold"
     integrator = "implicitfast"
@@ -211,6 +215,7 @@ class G1TowelUnfoldTask(ComposedTaskEnv):
         #: per arm: the corner it takes (flat index)
         self.corners = {"right": grid_index(0, 0, n), "left": grid_index(0, n - 1, n)}
         self.triangles = grid_triangles(n)
+        self.reg_node_indices = np.arange(REG_ROWS * n)
         self.flat_area = covered_area(self.towel.flat(np.zeros(2), 0.0), self.triangles)
         self._scratch = mujoco.MjData(self.model)
 
@@ -247,16 +252,16 @@ class G1TowelUnfoldTask(ComposedTaskEnv):
             center = TOWEL_CENTER + rng.uniform(-0.05, 0.05, size=2)
             yaw = rng.uniform(-np.deg2rad(30), np.deg2rad(30))
             far = int(rng.integers(4, 7))
-            keys = [(n - 1, n - 1), (n - 1, 0), (0, n - 1), (0, 0)]
-            corners = [keys[int(k)] for k in rng.choice(4, size=int(rng.integers(1, 3)), replace=False)]
+            keys = [(n - 1, n - 1), (n - 1, 0)]
+            corners = [keys[int(k)] for k in rng.choice(2, size=int(rng.integers(1, 3)), replace=False)]
             cuts = [int(rng.integers(2, 5)) for _ in corners]
             bump = 0.025
         ix, iy = np.meshgrid(np.arange(n, dtype=float), np.arange(n, dtype=float), indexing="ij")
         u, v, lift = ix.ravel(), iy.ravel(), np.zeros(n * n)
+        for corner, cut in zip(corners, cuts, strict=True):  # far corners first, then the far part over them all
+            u, v, lift = grid_fold(u, v, lift, "corner", corner, float(cut), count=n)
         if far:
             u, v, lift = grid_fold(u, v, lift, "x", far, 1.0)
-        for corner, cut in zip(corners, cuts, strict=True):
-            u, v, lift = grid_fold(u, v, lift, "corner", corner, float(cut), count=n)
         c, s = np.cos(yaw), np.sin(yaw)
         lx, ly = (u - 0.5 * (n - 1)) * sp, (v - 0.5 * (n - 1)) * sp
         pts = np.stack([center[0] + c * lx - s * ly, center[1] + s * lx + c * ly, towel.config.radius + lift], axis=1)
@@ -276,6 +281,19 @@ class G1TowelUnfoldTask(ComposedTaskEnv):
         self.towel.set_vertices(self.data, self.towel.nodes(scratch))
 
     # --- task -------------------------------------------------------------------------------------------------------
+    def object_nodes(self, name: str) -> np.ndarray:
+        """Registration nodes. ``"towel"``: the near strip, grid rows ``ix = 0 .. REG_ROWS - 1`` (30 nodes, flat index
+        order), the part of the towel the hands grasp. The whole towel is no good for registration: two different
+        crumples are not related by any smooth map (a fold turns layers over), so a TPS fitted to all 100 vertices
+        has ``det J <= 0`` at the corners in half the scenes and the generator rejects the warp."""
+        if name == "towel":
+            return self.towel.nodes(self.data)[self.reg_node_indices]
+        return super().object_nodes(name)
+
+    def environment_nodes(self) -> np.ndarray:
+        """All 100 towel vertices (the policy sees the whole towel)."""
+        return self.towel.nodes(self.data)
+
     def coverage(self) -> float:
         """Covered area of the towel over the flat towel's covered area (both rasterised at 4 mm)."""
         return covered_area(self.towel.nodes(self.data), self.triangles) / self.flat_area
