@@ -1,8 +1,9 @@
 """Batched evaluation equals sequential evaluation for the same seeds (toy_reach, CPU).
 
 * lerobot's ``eval_policy`` over a vector env of 3 (what ``lerobot-eval --eval.batch_size=3`` runs) gives every
-  episode the same actions and success as with 1 env: the BC-RNN-GMM draws its samples from per-episode generators
-  (``eval_noise="per_episode"``); with torch's global RNG (``eval_noise="global"``) they differ.
+  episode bit-identical actions and the same success as with 1 env: the BC-RNN-GMM draws its samples from
+  per-episode generators and computes rows one at a time (``eval_noise="per_episode"``); with torch's global RNG
+  and batched rows (``eval_noise="global"``) they differ.
 * the built-in evaluation in worker processes (``EvalSpec.batch_size=2``) equals the in-process one.
 """
 
@@ -57,8 +58,7 @@ def test_vector_eval_batch_of_3_equals_one_by_one(toy_checkpoint, noise):
     spec.batch_size = 3
     three = _episodes(vector_eval(toy_checkpoint, spec, return_episode_data=True))
     assert [e[0] for e in one] == [e[0] for e in three] == list(range(2000, 2006))
-    same = all(a[2].shape == b[2].shape and torch.allclose(a[2], b[2], atol=1e-5) for a, b in zip(one, three,
-                                                                                                   strict=True))
+    same = all(a[2].shape == b[2].shape and torch.equal(a[2], b[2]) for a, b in zip(one, three, strict=True))
     if noise == "per_episode":
         assert same
         assert [e[1] for e in one] == [e[1] for e in three]

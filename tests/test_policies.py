@@ -325,7 +325,7 @@ def test_per_episode_noise_does_not_depend_on_the_batch():
         policy.reset()
         torch.manual_seed(123 + b)  # the global RNG must not matter
         alone = torch.stack([policy.select_action({k: v[b : b + 1] for k, v in obs.items()}) for _ in range(5)])
-        torch.testing.assert_close(alone[:, 0], batched[:, b], atol=1e-5, rtol=1e-5)
+        assert torch.equal(alone[:, 0], batched[:, b])
     assert not torch.allclose(batched[:, 0], batched[:, 1])
     policy.config.eval_noise = "global"
     policy.reset()

@@ -35,7 +35,8 @@ class BCRNNGMMConfig(PreTrainedConfig):
         eval_noise: where ``select_action`` draws its samples from. ``"per_episode"``: one generator per batch row,
             seeded at the first step after ``reset()`` from a hash of that row's first observation and
             ``eval_noise_seed`` - an episode then gets the same random numbers whatever the batch it runs in (a
-            vectorised ``lerobot-eval --eval.batch_size=N`` scores each seed as ``batch_size=1`` does);
+            vectorised ``lerobot-eval --eval.batch_size=N`` scores each seed as ``batch_size=1`` does; the rows are
+            also computed one at a time, because batched matrix products round differently per batch size);
             ``"global"``: torch's global RNG (the draws depend on the batch composition).
         eval_noise_seed: mixed into the per-episode seeds.
         vision_backbone: torchvision ResNet name; ``pretrained_backbone_weights`` None = random init (no download).

@@ -236,8 +236,21 @@ class BCRNNGMMPolicy(PreTrainedPolicy):
         if self._step == 0 and self.config.eval_noise == "per_episode":
             self._generators = episode_generators(batch, self._obs_keys(), self.config.eval_noise_seed)
         obs = {k: batch[k][:, None] for k in self._obs_keys()}
-        features = self.model.encode_sequence(obs)
-        (means, std, logits), self._rnn_state = self.model(features, self._rnn_state)
+        rows = obs[self._obs_keys()[0]].shape[0]
+        if self.config.eval_noise == "per_episode" and rows > 1:
+            # row by row: batched matrix products round differently for different batch sizes, and a rope sim
+            # amplifies a last-bit difference into another episode; one row at a time gives every episode the
+            # same numbers in any batch
+            parts = []
+            for b in range(rows):
+                state = None if self._rnn_state is None else tuple(x[:, b : b + 1] for x in self._rnn_state)
+                feats = self.model.encode_sequence({k: v[b : b + 1] for k, v in obs.items()})
+                parts.append(self.model(feats, state))
+            means, std, logits = (torch.cat([p[0][i] for p in parts]) for i in range(3))
+            self._rnn_state = tuple(torch.cat([p[1][i] for p in parts], dim=1) for i in range(2))
+        else:
+            features = self.model.encode_sequence(obs)
+            (means, std, logits), self._rnn_state = self.model(features, self._rnn_state)
         self._step += 1
         means, std, logits = means[:, -1], std[:, -1], logits[:, -1]
         if self.config.gmm_eval_mode == "mode":
