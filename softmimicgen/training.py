@@ -1,10 +1,14 @@
 """Seeded training and evaluation of policies on SoftMimicGen datasets, and the success-rate report.
 
 * ``record_scripted_dataset``: a small LeRobotDataset from a task's scripted demonstrator (tests, CPU smoke runs).
-* ``train_command`` / ``train``: ``lerobot-train`` for one (policy preset, seed) as a subprocess; checkpoints every
-  ``eval_freq`` steps land in ``<output_dir>/checkpoints/<step>/pretrained_model``.
+* ``train_command`` / ``train``: ``lerobot-train`` (``engine="lerobot"``) or the in-memory fast path
+  (``engine="fast"``: ``python -m softmimicgen.fast_train``, same flags, batches, losses and checkpoints) for one
+  (policy preset, seed) as a subprocess; checkpoints every ``eval_freq`` steps land in
+  ``<output_dir>/checkpoints/<step>/pretrained_model``.
 * ``evaluate_checkpoint``: rollouts of one checkpoint in the task env on D' (``distribution="target"``) through the
-  lerobot env plugin, with fixed seeds ``eval_seed + i`` (i < n_episodes) - the same episodes for every checkpoint.
+  lerobot env plugin, with fixed seeds ``eval_seed + i`` (i < n_episodes) - the same episodes for every checkpoint;
+  ``EvalSpec.batch_size`` worker processes, every episode seeded by its own seed (the result does not depend on
+  the batch size). ``vector_eval``: lerobot-eval's vectorised loop in this process.
 * ``summarize`` (pure): per seed the best checkpoint's success, the max over seeds (the SoftMimicGen paper's number)
   and mean +- std over seeds (robomimic / MimicGen / Diffusion Policy convention).
 * ``run_seeds``: all of the above for several seeds, writing ``results.json``, ``results.md`` and
