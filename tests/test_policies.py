@@ -294,7 +294,8 @@ def test_subset_dataset_and_recipe_dry_run(toy_dataset, tmp_path, capsys):
     spec.loader.exec_module(table1)
     table1.main(["--task", "toy_reach", "--source", str(sub), "--output", str(tmp_path / "t1"), "--dry-run"])
     out = capsys.readouterr().out
-    assert out.count("lerobot-train") == 2 and "--policy.type=bc_rnn_gmm" in out and "--policy.type=diffusion" in out
+    assert out.count("-m softmimicgen.fast_train") == 2  # the cpu profile trains with the in-memory fast path
+    assert "--policy.type=bc_rnn_gmm" in out and "--policy.type=diffusion" in out
 
 
 @pytest.mark.slow
