@@ -83,6 +83,9 @@ class ComposedTaskEnv(TaskEnv):
     arm_clearance = 0.0
     #: IK settings passed to :class:`WholeBodyIK`
     ik_settings: dict[str, Any] = {}
+    #: on a task with several end effectors, what ``"wrist"`` in ``cameras`` stands for (callers written for one arm,
+    #: e.g. ``record-source``, ask for ``("scene", "wrist")``); ``None`` = every end effector's wrist camera
+    wrist_alias: tuple[str, ...] | None = None
 
     def __init__(
         self,
@@ -112,7 +115,7 @@ class ComposedTaskEnv(TaskEnv):
         self.arms = tuple(e.name for _, e in eef_specs)
         if len(set(self.arms)) != len(self.arms):
             raise ValueError(f"end-effector names must be distinct, got {self.arms}")
-        self.cameras = tuple(cameras)
+        self.cameras = self._expand_wrist(tuple(cameras))
         self.image_size = tuple(image_size)
         self.depth = depth
 
@@ -210,6 +213,13 @@ class ComposedTaskEnv(TaskEnv):
         if isinstance(c, ParallelGripper):
             return np.array([float(self.initial_gripper)])
         return np.asarray(c.open, float)
+
+    def _expand_wrist(self, cameras: tuple[str, ...]) -> tuple[str, ...]:
+        if len(self.arms) == 1 or "wrist" not in cameras:
+            return cameras
+        wrists = self.wrist_alias if self.wrist_alias is not None else tuple(
+            f"{e.name}_wrist" for r in self.robots for e in r.end_effectors if e.wrist_camera)
+        return tuple(dict.fromkeys(c for cam in cameras for c in (wrists if cam == "wrist" else (cam,))))
 
     def camera_names(self) -> dict[str, str]:
         """Observation camera name -> model camera name: ``"scene"`` and the wrist cameras (``"wrist"`` for a single

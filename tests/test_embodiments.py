@@ -63,6 +63,12 @@ def test_two_robots_compose_with_prefixes_and_mounts(env):
     assert np.allclose(base_b[:3, 3], [1.0, 0.35, 0.0]) and np.allclose(base_b[:2, 0], [-1.0, 0.0], atol=1e-9)
 
 
+def test_wrist_means_every_wrist_camera_with_several_arms():
+    env = TwoPandas(cameras=("scene", "wrist"), image_size=(16, 16))
+    assert env.cameras == ("scene", "a_wrist", "b_wrist")
+    assert env.camera_name("b_wrist") == "b/wrist" and env.reset(0)["observation.images.a_wrist"].shape == (16, 16, 3)
+
+
 def test_arm_joints_are_found_by_name_not_position(env):
     # the cube's free joint comes first in qpos: neither arm starts at address 0, and the two arms do not overlap
     a, b = env.eefs["a"].arm_qadr, env.eefs["b"].arm_qadr

@@ -100,10 +100,7 @@ class YamTowelTask(ComposedTaskEnv):
         self.fold_threshold = float(fold_threshold)
         self.target_scale_range = (float(target_scale_range[0]), float(target_scale_range[1]))
         self._towel_config = towel or REALISTIC_TOWEL
-        cameras = tuple(kwargs.pop("cameras", ("scene", "wrist")))
-        # "wrist" (what single-arm callers such as record-source ask for) means every arm's wrist camera
-        cameras = tuple(c for cam in cameras for c in ((f"{a}_wrist" for a in ARMS) if cam == "wrist" else (cam,)))
-        super().__init__(cameras=cameras, **kwargs)
+        super().__init__(**kwargs)  # "wrist" in cameras means both wrist cameras (ComposedTaskEnv.wrist_alias)
         self.towel: Towel = self._objects["towel"]
         n = self.towel.count
         half = n // 2
