@@ -63,6 +63,40 @@ class SceneObject(ABC):
         """Undo per-episode changes to the model (e.g. a towel's rest scale) before the task places the object."""
 
 
+class FlexObject(SceneObject):
+    """A deformable made of one MuJoCo flex: its nodes are the flex vertices, in the flex's own order.
+
+    Subclasses give ``num_vertices`` and call :meth:`bind_flex` from ``bind``; ``flex_name`` is the flex's model name
+    (default: the object name).
+    """
+
+    soft = True
+    num_vertices: int
+
+    @property
+    def flex_name(self) -> str:
+        return self.name
+
+    def bind_flex(self, model: mujoco.MjModel) -> None:
+        """Resolve the flex id and its first vertex address; a one-line error when the flex is missing or has another
+        vertex count."""
+        self.model = model
+        self.flex_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_FLEX, self.flex_name)
+        if self.flex_id < 0:
+            raise ValueError(f"flex {self.flex_name!r} not in the model")
+        self._vadr = int(model.flex_vertadr[self.flex_id])
+        n = int(model.flex_vertnum[self.flex_id])
+        if n != self.num_vertices:
+            raise ValueError(f"flex {self.flex_name!r} has {n} vertices, expected {self.num_vertices}")
+
+    def nodes(self, data: mujoco.MjData) -> np.ndarray:
+        """Vertex positions (N, 3), world, metres (valid after ``mj_forward`` / ``mj_kinematics``)."""
+        return data.flexvert_xpos[self._vadr:self._vadr + self.num_vertices].copy()
+
+    def segmentation(self) -> tuple[int, int]:
+        return int(mujoco.mjtObj.mjOBJ_FLEX), int(self.flex_id)
+
+
 def fit_frame(nodes: np.ndarray) -> np.ndarray:
     """A frame fitted to points (4x4, world): origin = centroid, x = horizontal principal axis oriented from the
     first to the last node, z = world up."""

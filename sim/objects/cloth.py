@@ -18,7 +18,7 @@ import mujoco
 import numpy as np
 
 from ..arena import CONTACT_DEFORMABLE
-from .base import SceneObject
+from .base import FlexObject
 
 
 @dataclass(frozen=True)
@@ -103,7 +103,7 @@ def grid_lines_subset(count: int, stride: int = 2) -> np.ndarray:
     return np.asarray([grid_index(ix, iy, count) for ix in lines for iy in lines], dtype=np.int64)
 
 
-class Towel(SceneObject):
+class Towel(FlexObject):
     """Towel object. ``nodes`` are all ``count**2`` vertices in flat index order (N,3), world, metres."""
 
     soft = True
@@ -157,14 +157,7 @@ class Towel(SceneObject):
 
     def bind(self, model: mujoco.MjModel) -> None:
         """Resolve ids in the compiled model."""
-        self.model = model
-        self.flex_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_FLEX, self.name)
-        if self.flex_id < 0:
-            raise ValueError(f"flex {self.name!r} not in model")
-        self._vadr = int(model.flex_vertadr[self.flex_id])
-        n = int(model.flex_vertnum[self.flex_id])
-        if n != self.num_vertices:
-            raise ValueError(f"flex {self.name!r} has {n} vertices, expected {self.num_vertices}")
+        self.bind_flex(model)
         self.body_ids = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b)
                                   for b in self.grasp_targets()])
         self._qadr = np.array([model.jnt_qposadr[model.body_jntadr[b]] for b in self.body_ids])
@@ -184,12 +177,7 @@ class Towel(SceneObject):
         self.model.flexedge_length0[self._edges] = self._length0 * self.scale
 
     # --- runtime ----------------------------------------------------------------------------------------------------
-    def segmentation(self) -> tuple[int, int]:
-        return int(mujoco.mjtObj.mjOBJ_FLEX), int(self.flex_id)
 
-    def nodes(self, data: mujoco.MjData) -> np.ndarray:
-        """Vertex positions (N,3), world, metres (valid after ``mj_forward``)."""
-        return data.flexvert_xpos[self._vadr:self._vadr + self.num_vertices].copy()
 
     def grid_pose(self, data: mujoco.MjData) -> np.ndarray:
         """A frame (4x4, world) tied to the grid: origin = centroid, x = the mean ``ix`` direction (row ``ix = n-1``
@@ -205,6 +193,11 @@ class Towel(SceneObject):
         pose[:3, :3] = np.stack([x, np.cross(z, x), z], axis=1)
         pose[:3, 3] = nodes.mean(axis=0)
         return pose
+
+    def vertex_speed(self, data: mujoco.MjData) -> float:
+        """Largest vertex speed (m/s, world) from the vertices' slide joints."""
+        v = np.stack([data.qvel[self._dadr + k] for k in range(3)], axis=1)
+        return float(np.linalg.norm(v, axis=1).max())
 
     def set_vertices(self, data: mujoco.MjData, positions: np.ndarray) -> None:
         """Place the vertices at ``positions`` (N,3, world metres), at rest."""

@@ -209,6 +209,10 @@ class JengaTower(SceneObject):
         pose[:2, 3] = xy
         return pose
 
+    def pink_speed(self, data: mujoco.MjData) -> float:
+        """Horizontal speed of the pink block (m/s, world)."""
+        return float(np.linalg.norm(data.qvel[self._pink_dadr[:2]]))
+
     def footprint(self, data: mujoco.MjData, margin: float) -> np.ndarray:
         """(4,2) world xy corners of the footprint square enlarged by ``margin`` metres on every side."""
         xy, yaw = self.tower_frame(data)

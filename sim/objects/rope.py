@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 
 from ..arena import CONTACT_DEFORMABLE
-from .base import SceneObject
+from .base import FlexObject
 
 
 @dataclass(frozen=True)
@@ -35,7 +35,7 @@ class RopeConfig:
     rgba: tuple[float, float, float, float] = (0.85, 0.25, 0.15, 1.0)
 
 
-class Rope(SceneObject):
+class Rope(FlexObject):
     """Rope object. ``nodes`` are all vertices in index order (N,3), world, metres."""
 
     soft = True
@@ -73,13 +73,7 @@ class Rope(SceneObject):
 
     def bind(self, model: mujoco.MjModel) -> None:
         """Resolve ids in the compiled model."""
-        self.model = model
-        self.flex_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_FLEX, self.name)
-        if self.flex_id < 0:
-            raise ValueError(f"flex {self.name!r} not in model")
-        self._vadr = int(model.flex_vertadr[self.flex_id])
-        n = int(model.flex_vertnum[self.flex_id])
-        assert n == self.config.num_vertices, (n, self.config.num_vertices)
+        self.bind_flex(model)
         self.body_ids = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b)
                                   for b in self.grasp_targets()])
         self._qadr = np.array([model.jnt_qposadr[model.body_jntadr[b]] for b in self.body_ids])
@@ -92,12 +86,7 @@ class Rope(SceneObject):
         self._twist_dadr = np.array([model.jnt_dofadr[j] for j in twist], dtype=int)
 
     # --- runtime ----------------------------------------------------------------------------------------------------
-    def segmentation(self) -> tuple[int, int]:
-        return int(mujoco.mjtObj.mjOBJ_FLEX), int(self.flex_id)
 
-    def nodes(self, data: mujoco.MjData) -> np.ndarray:
-        """Vertex positions (N,3), world, metres (valid after ``mj_forward``/``mj_kinematics``)."""
-        return data.flexvert_xpos[self._vadr:self._vadr + self.config.num_vertices].copy()
 
     def set_vertices(self, data: mujoco.MjData, positions: np.ndarray) -> None:
         """Place the vertices at ``positions`` (N,3, world metres), at rest (zero velocity, zero twist)."""

@@ -24,7 +24,7 @@ import mujoco
 import numpy as np
 
 from ..arena import CONTACT_DEFORMABLE
-from .base import SceneObject
+from .base import FlexObject
 
 
 @dataclass(frozen=True)
@@ -43,7 +43,7 @@ class TissueConfig:
     rgba: tuple[float, float, float, float] = (0.86, 0.45, 0.45, 1.0)
 
 
-class Tissue(SceneObject):
+class Tissue(FlexObject):
     """Tissue flap object. ``nodes`` are all ``nx * ny`` vertices in flat index order (N,3), world, metres.
 
     ``layout = (x, y, yaw, length scale, width scale, slack)``: root position on the table (m), yaw (rad), scales of
@@ -100,13 +100,7 @@ class Tissue(SceneObject):
     </body>"""
 
     def bind(self, model: mujoco.MjModel) -> None:
-        self.model = model
-        self.flex_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_FLEX, self.name)
-        if self.flex_id < 0:
-            raise ValueError(f"flex {self.name!r} not in model")
-        self._vadr = int(model.flex_vertadr[self.flex_id])
-        if int(model.flex_vertnum[self.flex_id]) != self.num_vertices:
-            raise ValueError(f"flex {self.name!r}: {model.flex_vertnum[self.flex_id]} vertices")
+        self.bind_flex(model)
         self.root = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"{self.name}_root")
         self.body_ids = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in self.grasp_targets()])
         self._qadr = np.array([model.jnt_qposadr[model.body_jntadr[b]] for b in self.body_ids])
@@ -176,12 +170,7 @@ class Tissue(SceneObject):
         return local @ pose[:3, :3].T + pose[:3, 3]
 
     # --- runtime ----------------------------------------------------------------------------------------------------
-    def segmentation(self) -> tuple[int, int]:
-        return int(mujoco.mjtObj.mjOBJ_FLEX), int(self.flex_id)
 
-    def nodes(self, data: mujoco.MjData) -> np.ndarray:
-        """Vertex positions (N,3), world, metres (valid after ``mj_forward``)."""
-        return data.flexvert_xpos[self._vadr:self._vadr + self.num_vertices].copy()
 
     def rest_nodes(self) -> np.ndarray:
         """Where the vertices would lie flat (N,3, world) with the current layout (pins and rest lengths)."""

@@ -21,7 +21,7 @@ import mujoco
 import numpy as np
 
 from ..arena import CONTACT_DEFORMABLE
-from .base import SceneObject
+from .base import FlexObject
 
 
 @dataclass(frozen=True)
@@ -63,10 +63,14 @@ class WhipConfig:
         return self.handle_length + (self.num_vertices - self.pinned) * self.spacing
 
 
-class Whip(SceneObject):
+class Whip(FlexObject):
     """Whip object. ``nodes`` are all rod vertices, handle end (0) to tip (N-1), world, metres."""
 
     soft = True
+
+    @property
+    def flex_name(self) -> str:
+        return f"{self.name}/rod"
 
     def __init__(self, name: str = "whip", config: WhipConfig | None = None) -> None:
         self.name = name
@@ -118,21 +122,10 @@ class Whip(SceneObject):
 
     def bind(self, model: mujoco.MjModel) -> None:
         """Resolve ids in the compiled model."""
-        self.model = model
-        self.flex_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_FLEX, f"{self.name}/rod")
-        if self.flex_id < 0:
-            raise ValueError(f"flex {self.name}/rod not in model (call attach_to before compiling)")
-        self._vadr = int(model.flex_vertadr[self.flex_id])
-        if int(model.flex_vertnum[self.flex_id]) != self.num_vertices:
-            raise ValueError(f"flex {self.name!r} vertex count mismatch")
+        self.bind_flex(model)  # (attach_to must have run before compiling)
         self.handle_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"{self.name}/handle")
 
-    def segmentation(self) -> tuple[int, int]:
-        return int(mujoco.mjtObj.mjOBJ_FLEX), int(self.flex_id)
 
-    def nodes(self, data: mujoco.MjData) -> np.ndarray:
-        """Rod vertex positions (N,3), world, metres (valid after ``mj_forward``)."""
-        return data.flexvert_xpos[self._vadr:self._vadr + self.num_vertices].copy()
 
     def tip(self, data: mujoco.MjData) -> np.ndarray:
         """Tip vertex position (3,), world, metres."""

@@ -88,7 +88,6 @@ class FrankaJengaTask(FrankaTaskEnv):
             q = ik.solve({"arm": down_pose(START_TOOL_POS, 0.0)})["arm"]
         self.home_q = q
         self.ik = self._make_ik()
-        self._pink_dadr = self.tower._pink_dadr
 
     def build_objects(self) -> list:
         tower = JengaTower("tower", self._tower_config)
@@ -149,7 +148,7 @@ class FrankaJengaTask(FrankaTaskEnv):
         return float(abs(across - slot[1]))
 
     def _pink_speed(self) -> float:
-        return float(np.linalg.norm(self.data.qvel[self._pink_dadr[:2]]))
+        return self.tower.pink_speed(self.data)
 
     def is_grasping(self, arm: str = "arm") -> bool | None:
         """The whip handle is fixed in the hand for the whole episode: the arm always holds it."""

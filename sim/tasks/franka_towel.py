@@ -107,11 +107,6 @@ class FrankaTowelTask(FrankaTaskEnv):
             return body is not None and body.startswith("towel_")
         return all(self.finger_flex_contacts(self.towel.flex_id)) and self.gripper() > 0.5
 
-    def _vertex_speed(self) -> float:
-        dadr = self.towel._dadr
-        v = np.stack([self.data.qvel[dadr + k] for k in range(3)], axis=1)
-        return float(np.linalg.norm(v, axis=1).max())
-
     def subtask_signals(self) -> dict[str, bool]:
         nodes = self.towel.nodes(self.data)
         a, b = nodes[self.grasp_corner], nodes[self.target_corner]
@@ -132,7 +127,7 @@ class FrankaTowelTask(FrankaTaskEnv):
             return "still_grasped"
         if self.eef_pose()[2, 3] < nodes[:, 2].max() + 0.05:
             return "gripper_not_away"
-        if self._vertex_speed() > 0.05:
+        if self.towel.vertex_speed(self.data) > 0.05:
             return "towel_moving"
         return None
 
