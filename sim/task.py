@@ -39,6 +39,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from .arena import CONTACT_ROBOT
 from .base import TaskEnv, matrix_from_rot6d, rot6d_from_matrix
 from .cameras import SCENE_CAMERA, CameraRig, depth_to_points
 from .controllers.attach import AttachGrasp
@@ -195,16 +196,18 @@ class ComposedTaskEnv(TaskEnv):
             joints = [e.scene_name(j) for j in e.spec.arm_joints]
             effectors[arm] = (e.scene_name(e.spec.site), joints)
             posture.update(zip(joints, self.home_qpos(arm), strict=True))
+        model = compose_robots(self.robots, self.grasp_mode)
         pairs = None
         if self.arm_clearance > 0 and len(self.robots) > 1:
-            model = compose_robots(self.robots, self.grasp_mode)
-            geoms = [[model.geom(g).name for g in range(model.ngeom)
-                      if model.geom(g).name and model.body(model.geom_bodyid[g]).name.startswith(r.prefix)
-                      and model.geom_contype[g] != 0] for r in self.robots]
-            pairs = [(geoms[i], geoms[j]) for i in range(len(geoms)) for j in range(i + 1, len(geoms))]
-            pairs = [p for p in pairs if p[0] and p[1]] or None
-        else:
-            model = compose_robots(self.robots, self.grasp_mode)
+            # collision geoms (by id: Menagerie geoms are mostly unnamed) of each robot, every pair of robots
+            geoms = [[g for g in range(model.ngeom) if model.geom_contype[g] != 0
+                      and model.body(model.geom_bodyid[g]).name.startswith(r.prefix)] for r in self.robots]
+            pairs = [(geoms[i], geoms[j]) for i in range(len(geoms)) for j in range(i + 1, len(geoms))
+                     if geoms[i] and geoms[j]] or None
+            # mink keeps only pairs whose masks would collide; the scene never lets robot geoms touch each other
+            # (CONTACT_ROBOT is not in their conaffinity), so open that bit in this kinematics-only model
+            for g in (g for group in geoms for g in group):
+                model.geom_conaffinity[g] |= CONTACT_ROBOT
         return WholeBodyIK(model, effectors, posture, collision_pairs=pairs, min_distance=self.arm_clearance,
                            **self.ik_settings)
 

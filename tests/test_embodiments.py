@@ -94,6 +94,24 @@ def test_one_ik_drives_both_end_effectors_independently(env):
     assert env.gripper("a") == 1.0 and env.command_closure("b", env.gripper("b")) == 0.0
 
 
+def test_arm_clearance_keeps_two_arms_apart():
+    """With ``arm_clearance`` the IK refuses to bring the two robots' geoms closer than the clearance."""
+
+    class Close(TwoPandas):
+        arm_clearance = 0.05
+
+    free, guarded = TwoPandas(cameras=()), Close(cameras=())
+    assert len(guarded.ik.limits) == len(free.ik.limits) + 1
+    meet = down_pose(np.array([0.5, 0.0, 0.2]))  # both tool sites to the same point
+    gaps = []
+    for env in (free, guarded):
+        env.reset(0)
+        for _ in range(40):
+            env.step(env.target_to_action({"a": meet, "b": meet}, {"a": 0.0, "b": 0.0}))
+        gaps.append(np.linalg.norm(env.eef_pose("a")[:3, 3] - env.eef_pose("b")[:3, 3]))
+    assert gaps[0] < 0.03 < gaps[1]
+
+
 def test_bad_layouts_are_refused():
     class Clash(TwoPandas):
         def build_robots(self):

@@ -44,8 +44,8 @@ class WholeBodyIK:
         dt: integration step of each iteration, seconds (the QP's velocity unit).
         position_cost, orientation_cost, posture_cost: task weights (1/m, 1/rad, 1/rad).
         max_joint_step: clip of each driven joint's target change per call (radians or metres).
-        collision_pairs: pairs of geom-name lists that must not come closer than ``min_distance`` (e.g. the left and
-            the right arm's collision geoms); ``None`` or empty for none.
+        collision_pairs: pairs of geom lists (names or ids) that must not come closer than ``min_distance`` (e.g. the
+            left and the right arm's collision geoms); ``None`` or empty for none.
         min_distance: minimum distance of a collision pair, metres.
         uniform_step: scale the whole joint step down when one joint exceeds ``max_joint_step`` (keeps the
             direction of the motion; for arms whose Jacobian is ill-conditioned near their home, e.g. the G1) instead
@@ -64,7 +64,7 @@ class WholeBodyIK:
         orientation_cost: float = 0.5,
         posture_cost: float = 1e-3,
         max_joint_step: float = 0.12,
-        collision_pairs: Sequence[tuple[Sequence[str], Sequence[str]]] | None = None,
+        collision_pairs: Sequence[tuple[Sequence[str | int], Sequence[str | int]]] | None = None,
         min_distance: float = 0.02,
         uniform_step: bool = False,
         lm_damping: float = 1e-3,
