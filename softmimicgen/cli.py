@@ -463,7 +463,9 @@ def _quiet_libraries() -> None:
     import warnings
 
     warnings.filterwarnings("ignore", message=".*torchcodec.*")
-    logging.getLogger("torchcodec").setLevel(logging.ERROR)
+    # lerobot logs "torchcodec is installed but cannot be loaded" with the whole traceback from import_utils
+    for name in ("torchcodec", "lerobot.utils.import_utils"):
+        logging.getLogger(name).setLevel(logging.ERROR)
 
 
 if __name__ == "__main__":
