@@ -521,10 +521,16 @@ class ComposedTaskEnv(TaskEnv):
         mujoco.mj_getState(self.model, self.data, phys, _STATE_SIG)
         extra = [self.ik.get_state(), *[self._commands[a] for a in self.arms], [self._step_count]]
         extra += [e.attach.get_state() for e in self.eefs.values() if e.attach is not None]
+        extra += [obj.model_state() for obj in self.scene_objects]
         return np.concatenate([phys, *extra])
 
     def set_state(self, state: np.ndarray) -> None:
         state = np.asarray(state, dtype=float)
+        end = len(state)  # the objects' model states come last: restore them first (they edit the model)
+        for obj in reversed(self.scene_objects):
+            n = len(obj.model_state())
+            obj.set_model_state(state[end - n:end])
+            end -= n
         size = mujoco.mj_stateSize(self.model, _STATE_SIG)
         mujoco.mj_setState(self.model, self.data, state[:size], _STATE_SIG)
         k = size + self.ik.state_size

@@ -62,6 +62,14 @@ class SceneObject(ABC):
     def reset(self, data: mujoco.MjData) -> None:  # noqa: B027 - optional hook
         """Undo per-episode changes to the model (e.g. a towel's rest scale) before the task places the object."""
 
+    def model_state(self) -> np.ndarray:
+        """Per-episode settings the object keeps in ``mjModel`` (e.g. a towel's rest scale), which the MuJoCo state
+        does not carry; the task env appends them to its saved states. Fixed size per object; default none."""
+        return np.zeros(0)
+
+    def set_model_state(self, state: np.ndarray) -> None:  # noqa: B027 - optional hook
+        """Restore what :meth:`model_state` returned."""
+
 
 class FlexObject(SceneObject):
     """A deformable made of one MuJoCo flex: its nodes are the flex vertices, in the flex's own order.

@@ -169,6 +169,13 @@ class Towel(FlexObject):
         self._length0 = model.flexedge_length0[self._edges].copy()
         self.scale = 1.0
 
+    def model_state(self) -> np.ndarray:
+        """The rest scale (the model's rest edge lengths are ``scale`` x the built ones)."""
+        return np.array([self.scale])
+
+    def set_model_state(self, state: np.ndarray) -> None:
+        self.set_scale(float(state[0]))
+
     def set_scale(self, scale: float) -> None:
         """Rescale the towel's rest edge lengths (``mjModel.flexedge_length0``, the lengths the edge equality
         constraints hold) by ``scale`` relative to the compiled size; place the vertices to match (``flat(...,

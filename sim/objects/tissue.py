@@ -12,8 +12,8 @@ membrane (a 12 mm retraction of a 40 x 20 mm flap stretches its free edge ~11% u
 
 Per-episode layout (D'): the root pose (x, y, yaw on the table), the length and width scales and the slack (rest length
 / pin distance, the tissue arches between its pins) are *model* edits (root ``body_pos``/``body_quat``, the pinned
-vertices' ``flex_vert``, ``flexedge_length0`` and the clamp geoms): :meth:`Tissue.set_layout`; tasks keep
-:attr:`Tissue.layout` in their saved state. Units: metres, radians, kilograms.
+vertices' ``flex_vert``, ``flexedge_length0`` and the clamp geoms): :meth:`Tissue.set_layout`; the layout travels with
+saved states as the object's :meth:`Tissue.model_state`. Units: metres, radians, kilograms.
 """
 
 from __future__ import annotations
@@ -153,6 +153,13 @@ class Tissue(FlexObject):
         pose[:3, :3] = [[np.cos(yaw), -np.sin(yaw), 0.0], [np.sin(yaw), np.cos(yaw), 0.0], [0.0, 0.0, 1.0]]
         pose[:3, 3] = [x, y, self._root_z]
         return pose
+
+    def model_state(self) -> np.ndarray:
+        """The layout (it lives in the model: root pose, rest shape, pins)."""
+        return np.array(self.layout, dtype=float)
+
+    def set_model_state(self, state: np.ndarray) -> None:
+        self.set_layout(*np.asarray(state, float))
 
     def layout_vertices(self) -> np.ndarray:
         """Initial vertices (N,3, world) for the current layout: flat, arched along x by the slack (a half-sine

@@ -83,14 +83,6 @@ class FrankaTowelTask(FrankaTaskEnv):
         towel.set_vertices(self.data, pts)
         mujoco.mj_step(self.model, self.data, nstep=150)  # let the ridge sag before the base class settles
 
-    # --- state: the towel scale lives in the model (rest edge lengths), so it travels with the state ---------------
-    def get_state(self) -> np.ndarray:
-        return np.concatenate([super().get_state(), [self.towel.scale]])
-
-    def set_state(self, state: np.ndarray) -> None:
-        state = np.asarray(state, dtype=float)
-        self.towel.set_scale(float(state[-1]))
-        super().set_state(state[:-1])
 
     # --- task -------------------------------------------------------------------------------------------------------
     def environment_nodes(self) -> np.ndarray:

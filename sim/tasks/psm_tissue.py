@@ -139,13 +139,6 @@ class PsmTissueTask(ComposedTaskEnv):
         t.set_vertices(self.data, t.layout_vertices())
 
     # --- state: the layout lives in the model, so it travels with the state --------------------------------------
-    def get_state(self) -> np.ndarray:
-        return np.concatenate([super().get_state(), self.tissue.layout])
-
-    def set_state(self, state: np.ndarray) -> None:
-        state = np.asarray(state, dtype=float)
-        self.tissue.set_layout(*state[-6:])
-        super().set_state(state[:-6])
 
     # --- task -------------------------------------------------------------------------------------------------------
     def _attached_index(self) -> int | None:

@@ -146,14 +146,6 @@ class YamTowelTask(ComposedTaskEnv):
         towel.set_scale(scale)
         towel.set_vertices(self.data, towel.flat(center, yaw, scale))
 
-    # --- state: the towel scale lives in the model (rest edge lengths), so it travels with the state ---------------
-    def get_state(self) -> np.ndarray:
-        return np.concatenate([super().get_state(), [self.towel.scale]])
-
-    def set_state(self, state: np.ndarray) -> None:
-        state = np.asarray(state, dtype=float)
-        self.towel.set_scale(float(state[-1]))
-        super().set_state(state[:-1])
 
     # --- task -------------------------------------------------------------------------------------------------------
     def environment_nodes(self) -> np.ndarray:
