@@ -16,11 +16,61 @@ quaternion ``wxyz``); joint angles in radians, prismatic joints in metres.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
+
+from ..arena import CONTACT_DEFORMABLE, CONTACT_RIGID, CONTACT_ROBOT
+
+
+class MenagerieModelMissing(RuntimeError):
+    """The robot model could not be found or downloaded."""
+
+
+def load_menagerie_spec(name: str, entry: str, label: str) -> mujoco.MjSpec:
+    """An unmodified MuJoCo Menagerie model (``<name>/<entry>.xml``) as an MjSpec, through the ``mujoco-menagerie``
+    package (which reads ``MENAGERIE_ROOT`` on offline machines), else straight from ``$MENAGERIE_ROOT``.
+
+    Raises:
+        MenagerieModelMissing: one line naming the model and how to make it available.
+    """
+    try:
+        import mujoco_menagerie
+
+        return mujoco_menagerie.get(name).spec(entry)
+    except Exception as err:  # noqa: BLE001 - any failure here means "model unavailable"
+        root = os.environ.get("MENAGERIE_ROOT")
+        path = os.path.join(root, name, f"{entry}.xml") if root else None
+        if path and os.path.exists(path):
+            return mujoco.MjSpec.from_file(path)
+        where = f"MENAGERIE_ROOT={root!r} (no {name}/{entry}.xml there?)" if root else "MENAGERIE_ROOT unset"
+        raise MenagerieModelMissing(
+            f"{label} model not available ({where}): {err}. Set MENAGERIE_ROOT to a local MuJoCo Menagerie checkout "
+            "(e.g. export MENAGERIE_ROOT=/path/to/mujoco_menagerie) or give this machine internet access so that the "
+            "mujoco-menagerie package can download it."
+        ) from err
+
+
+def prepare_robot_contacts(spec: mujoco.MjSpec, grasp_mode: str, touches_flex: Callable[[mujoco.MjsGeom], bool],
+                           keeps_collision: Callable[[mujoco.MjsGeom], bool] | None = None) -> None:
+    """Gravity compensation on every robot body and the arena's collision bit masks on every collision geom
+    (:mod:`softmimicgen.sim.arena`): robot geoms touch the table and rigid objects, never each other; in ``"pinch"``
+    mode the geoms ``touches_flex`` selects (finger pads) also touch flexes. Geoms ``keeps_collision`` rejects lose
+    their collision (e.g. a humanoid's body, which only gets in the way). Visual geoms stay as they are."""
+    for body in spec.bodies:
+        if body.name != "world":
+            body.gravcomp = 1.0
+    for geom in spec.geoms:
+        if geom.contype == 0 and geom.conaffinity == 0:
+            continue  # visual geom
+        if keeps_collision is not None and not keeps_collision(geom):
+            geom.contype = geom.conaffinity = 0
+            continue
+        geom.contype = CONTACT_ROBOT
+        geom.conaffinity = CONTACT_RIGID | (CONTACT_DEFORMABLE if (grasp_mode == "pinch" and touches_flex(geom)) else 0)
 
 
 @dataclass(frozen=True)

@@ -36,10 +36,14 @@ from functools import partial
 import mujoco
 import numpy as np
 
-from ..arena import CONTACT_DEFORMABLE, CONTACT_RIGID, CONTACT_ROBOT
 from ..cameras import view_quat
-from .base import EndEffectorSpec, JointHand, RobotDescription
-from .panda import MenagerieModelMissing
+from .base import (
+    EndEffectorSpec,
+    JointHand,
+    RobotDescription,
+    load_menagerie_spec,
+    prepare_robot_contacts,
+)
 
 MENAGERIE_NAME = "unitree_g1"
 ENTRY = "g1_with_hands"
@@ -77,13 +81,7 @@ def _side_sign(side: str) -> float:
 
 def load_g1_spec() -> mujoco.MjSpec:
     """The unmodified Menagerie G1 with hands as an MjSpec (raises :class:`MenagerieModelMissing`)."""
-    try:
-        import mujoco_menagerie
-
-        return mujoco_menagerie.get(MENAGERIE_NAME).spec(ENTRY)
-    except Exception as err:  # noqa: BLE001 - any failure here means "model unavailable"
-        raise MenagerieModelMissing(f"Unitree G1 model not available ({err}); set MENAGERIE_ROOT to a local "
-                                    "MuJoCo Menagerie copy") from err
+    return load_menagerie_spec(MENAGERIE_NAME, ENTRY, "Unitree G1")
 
 
 def prepare_g1_spec(grasp_mode: str = "attach", collision: str = "hands") -> mujoco.MjSpec:
@@ -110,18 +108,9 @@ def prepare_g1_spec(grasp_mode: str = "attach", collision: str = "hands") -> muj
         spec.body(f"{side}_wrist_yaw_link").add_camera(
             name=f"{side}_wrist", pos=list(eye), quat=list(view_quat(target - eye, tuple(-normal))), fovy=75.0)
     hand_bodies = {b.name for b in spec.bodies if "_hand_" in b.name or b.name.endswith("_wrist_yaw_link")}
-    for body in spec.bodies:
-        if body.name != "world":
-            body.gravcomp = 1.0
-    for geom in spec.geoms:
-        if geom.contype == 0 and geom.conaffinity == 0:
-            continue  # visual geom
-        hand = geom.parent.name in hand_bodies if geom.parent is not None else False
-        if collision == "hands" and not hand:
-            geom.contype = geom.conaffinity = 0
-            continue
-        geom.contype = CONTACT_ROBOT
-        geom.conaffinity = CONTACT_RIGID | (CONTACT_DEFORMABLE if (hand and grasp_mode == "pinch") else 0)
+    is_hand = lambda g: g.parent is not None and g.parent.name in hand_bodies  # noqa: E731
+    prepare_robot_contacts(spec, grasp_mode, touches_flex=is_hand,
+                           keeps_collision=is_hand if collision == "hands" else None)
     return spec
 
 

@@ -16,15 +16,20 @@ Joint angles are radians; lengths metres.
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
-from ..arena import CONTACT_DEFORMABLE, CONTACT_RIGID, CONTACT_ROBOT
 from ..cameras import view_quat
-from .base import EndEffectorSpec, ParallelGripper, RobotDescription
+from .base import (
+    EndEffectorSpec,
+    MenagerieModelMissing,  # noqa: F401 - re-exported for older imports
+    ParallelGripper,
+    RobotDescription,
+    load_menagerie_spec,
+    prepare_robot_contacts,
+)
 
 MENAGERIE_NAME = "franka_emika_panda"
 #: distance from the hand frame origin to the point between the finger pads (hand z axis), metres
@@ -57,28 +62,9 @@ class PandaDescription:
 PANDA = PandaDescription()
 
 
-class MenagerieModelMissing(RuntimeError):
-    """The robot model could not be found or downloaded."""
-
-
 def load_panda_spec() -> mujoco.MjSpec:
-    """The unmodified Menagerie Panda (``panda.xml``) as an MjSpec.
-
-    Raises:
-        MenagerieModelMissing: when the model is neither cached nor downloadable; the message says how to fix it.
-    """
-    try:
-        import mujoco_menagerie
-
-        return mujoco_menagerie.get(MENAGERIE_NAME).spec("panda")
-    except Exception as err:  # noqa: BLE001 - any failure here means "model unavailable"
-        root = os.environ.get("MENAGERIE_ROOT")
-        where = f"MENAGERIE_ROOT={root!r} (no {MENAGERIE_NAME}/panda.xml there?)" if root else "MENAGERIE_ROOT unset"
-        raise MenagerieModelMissing(
-            f"Franka Panda model not available ({where}): {err}. Set MENAGERIE_ROOT to a local MuJoCo Menagerie "
-            "checkout (e.g. export MENAGERIE_ROOT=/path/to/mujoco_menagerie) or give this machine internet access "
-            "so that the mujoco-menagerie package can download it."
-        ) from err
+    """The unmodified Menagerie Panda (``panda.xml``) as an MjSpec (raises :class:`MenagerieModelMissing`)."""
+    return load_menagerie_spec(MENAGERIE_NAME, "panda", "Franka Panda")
 
 
 def panda_available() -> bool:
@@ -116,15 +102,8 @@ def prepare_panda_spec(
     grip = spec.actuator(PANDA.gripper_actuator)
     grip.gainprm[0] = GRIPPER_KP * FINGER_TRAVEL / PANDA.gripper_ctrl_open
     grip.biasprm[1:3] = [-GRIPPER_KP, -GRIPPER_KV]
-    for body in spec.bodies:
-        if body.name != "world":
-            body.gravcomp = 1.0
-    for geom in spec.geoms:
-        if geom.contype == 0 and geom.conaffinity == 0:
-            continue  # visual geom
-        pad = geom.classname.name.startswith("fingertip_pad") if geom.classname is not None else False
-        geom.contype = CONTACT_ROBOT
-        geom.conaffinity = CONTACT_RIGID | (CONTACT_DEFORMABLE if (pad and grasp_mode == "pinch") else 0)
+    prepare_robot_contacts(spec, grasp_mode, touches_flex=lambda g: g.classname is not None
+                           and g.classname.name.startswith("fingertip_pad"))
     return spec
 
 

@@ -34,16 +34,20 @@ Joint angles are radians, finger positions metres, lengths metres.
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
-from ..arena import CONTACT_DEFORMABLE, CONTACT_RIGID, CONTACT_ROBOT
 from ..cameras import view_quat
-from .base import EndEffectorSpec, ParallelGripper, RobotDescription
-from .panda import MenagerieModelMissing
+from .base import (
+    EndEffectorSpec,
+    MenagerieModelMissing,
+    ParallelGripper,
+    RobotDescription,
+    load_menagerie_spec,
+    prepare_robot_contacts,
+)
 
 MENAGERIE_NAME = "i2rt_yam"
 MENAGERIE_ENTRY = "yam"
@@ -84,24 +88,8 @@ YAM = YamNames()
 
 
 def load_yam_spec() -> mujoco.MjSpec:
-    """The unmodified Menagerie YAM (``yam.xml``) as an MjSpec.
-
-    Raises:
-        MenagerieModelMissing: when the model is neither cached nor downloadable; the message says how to fix it.
-    """
-    try:
-        import mujoco_menagerie
-
-        return mujoco_menagerie.get(MENAGERIE_NAME).spec(MENAGERIE_ENTRY)
-    except Exception as err:  # noqa: BLE001 - any failure here means "model unavailable"
-        root = os.environ.get("MENAGERIE_ROOT")
-        if root and os.path.exists(os.path.join(root, MENAGERIE_NAME, "yam.xml")):
-            return mujoco.MjSpec.from_file(os.path.join(root, MENAGERIE_NAME, "yam.xml"))
-        where = f"MENAGERIE_ROOT={root!r} (no {MENAGERIE_NAME}/yam.xml there?)" if root else "MENAGERIE_ROOT unset"
-        raise MenagerieModelMissing(
-            f"i2rt YAM model not available ({where}): {err}. Set MENAGERIE_ROOT to a local MuJoCo Menagerie "
-            "checkout or give this machine internet access so that the mujoco-menagerie package can download it."
-        ) from err
+    """The unmodified Menagerie YAM (``yam.xml``) as an MjSpec (raises :class:`MenagerieModelMissing`)."""
+    return load_menagerie_spec(MENAGERIE_NAME, MENAGERIE_ENTRY, "i2rt YAM")
 
 
 def yam_available() -> bool:
@@ -144,16 +132,8 @@ def prepare_yam_spec(
     grip = spec.actuator(YAM.gripper_actuator)
     grip.gainprm[0] = GRIPPER_KP
     grip.biasprm[1:3] = [-GRIPPER_KP, -GRIPPER_KV]
-    for body in spec.bodies:
-        if body.name != "world":
-            body.gravcomp = 1.0
     tip_bodies = set(YAM.finger_bodies)
-    for geom in spec.geoms:
-        if geom.contype == 0 and geom.conaffinity == 0:
-            continue  # visual geom
-        tip = geom.parent.name in tip_bodies
-        geom.contype = CONTACT_ROBOT
-        geom.conaffinity = CONTACT_RIGID | (CONTACT_DEFORMABLE if (tip and grasp_mode == "pinch") else 0)
+    prepare_robot_contacts(spec, grasp_mode, touches_flex=lambda g: g.parent.name in tip_bodies)
     _critical_damping(spec)
     return spec
 
