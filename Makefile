@@ -18,7 +18,7 @@ DEMO_OUT ?= outputs/demo
 
 # lerobot plugin distributions: lerobot-train/-eval import them, so --policy.type=bc_rnn_gmm and
 # --env.type=softmimicgen work without --env.discover_packages_path (see plugins/README.md)
-# extras to install: `make install EXTRAS=dev,ray` adds Ray for `generate --executor=ray` (its tests skip without it)
+# extras to install: `dev` (the default) brings pytest, ruff and Ray (`generate --executor=ray` and its tests)
 EXTRAS ?= dev
 PLUGINS := plugins/lerobot_policy_bc_rnn_gmm plugins/lerobot_env_softmimicgen
 
