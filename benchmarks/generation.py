@@ -1,7 +1,7 @@
 """Generation benchmark: success rate per task and mode, throughput, registration vs simulation time, scaling.
 
     python benchmarks/generation.py --tasks=franka_rope,franka_cube_stack --attempts=100 --sources=1 \
-        [--modes=soft,soft-rpm,mimicgen] [--camera_attempts=20] [--scaling_attempts=16]
+        [--modes=soft,soft-rpm,mimicgen] [--camera_attempts=20] [--scaling_attempts=16] [--grasp_mode=pinch]
 
 Prints Markdown tables (paste into docs/benchmarks.md) and writes ``<output>/generation_bench.json``.
 Success: attempts on D' with cameras off (cameras do not change the physics). Throughput with cameras: a separate
@@ -27,10 +27,10 @@ from softmimicgen.run import GenerationError, RunConfig, generate, work_dir  # n
 
 
 def run_mode(source: Path, out: Path, task: str, mode: str, attempts: int, workers: int, cameras: bool,
-             seed: int) -> dict:
+             seed: int, grasp_mode: str | None = None) -> dict:
     if out.exists():
         shutil.rmtree(out)
-    cfg = GenerationConfig(task=task, mode=mode, seed=seed, cameras=cameras)
+    cfg = GenerationConfig(task=task, mode=mode, seed=seed, cameras=cameras, grasp_mode=grasp_mode)
     run = RunConfig(str(source), str(out), cfg, num_demos=attempts, max_attempts=attempts, workers=workers,
                     overwrite=True, show_progress=False)
     t0 = time.perf_counter()
@@ -55,27 +55,30 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scaling_attempts", type=int, default=0)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--output", default="outputs/bench_generation")
+    p.add_argument("--grasp_mode", choices=("attach", "pinch"), default=None,
+                   help="record the sources and generate with this grasp mode (default: each task's own)")
     args = p.parse_args(argv)
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
     results: dict = {"settings": vars(args), "tasks": {}}
     for task in args.tasks.split(","):
-        source = out / f"{task}_source{args.sources}"
+        grasp = f"_{args.grasp_mode}" if args.grasp_mode else ""
+        source = out / f"{task}_source{args.sources}{grasp}"
         if not source.exists():
             record_source(task, source, num_demos=args.sources, seed=args.seed, cameras=args.camera_attempts > 0,
-                          show_progress=False)
+                          show_progress=False, grasp_mode=args.grasp_mode)
         r = results["tasks"][task] = {"modes": {}}
         for mode in args.modes.split(","):
-            r["modes"][mode] = run_mode(source, out / f"{task}_{mode}", task, mode, args.attempts, args.workers,
-                                        False, args.seed)
+            r["modes"][mode] = run_mode(source, out / f"{task}_{mode}{grasp}", task, mode, args.attempts,
+                                        args.workers, False, args.seed, args.grasp_mode)
             s = r["modes"][mode]
             print(f"{task} {mode}: {s['num_success']}/{s['num_attempts']} {s['failures_by_reason']}", flush=True)
         if args.camera_attempts:
-            r["cameras"] = run_mode(source, out / f"{task}_cam", task, "soft", args.camera_attempts, args.workers,
-                                    True, args.seed + 1)
+            r["cameras"] = run_mode(source, out / f"{task}_cam{grasp}", task, "soft", args.camera_attempts,
+                                    args.workers, True, args.seed + 1, args.grasp_mode)
         if args.scaling_attempts:
-            r["scaling"] = {w: run_mode(source, out / f"{task}_w{w}", task, "soft", args.scaling_attempts, w, False,
-                                        args.seed + 2) for w in (1, 2)}
+            r["scaling"] = {w: run_mode(source, out / f"{task}_w{w}{grasp}", task, "soft", args.scaling_attempts, w,
+                                        False, args.seed + 2, args.grasp_mode) for w in (1, 2)}
         (out / "generation_bench.json").write_text(json.dumps(results, indent=2, default=str))
     print(format_tables(results))
     return 0

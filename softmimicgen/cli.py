@@ -6,6 +6,10 @@ Every command accepts ``--flag=value``. ``generate`` is parsed with draccus from
 ``--registration.tps.bend_coef=1e-4``), ``--config=NAME_OR_FILE.yaml`` reads the same keys from a shipped preset or a
 YAML file, and flags on the command line win.
 
+Grasp modes: ``record-source --grasp_mode=attach|pinch`` (default: the task's own) stores the mode with the source;
+``generate`` uses the source's mode, and ``generate --grasp_mode=M`` on a source recorded with another mode is refused
+(exit status 2, nothing written).
+
 Exit status: 0 done (``generate``: all ``--num_demos`` made, or already complete); 2 bad input, one line on stderr,
 nothing written; 1 a failure after the start (disk full, nothing succeeded), one line on stderr; 3 ``generate``
 stopped by its budget (``--max_attempts`` or ``--time_limit_s``) with fewer demos than asked, the dataset holds those
@@ -72,6 +76,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--image_size", type=int, default=84)
     r.add_argument("--action_space", choices=("eef", "joint"), default="eef",
                    help="eef: absolute end-effector poses (default); joint: the IK's joint-position targets")
+    r.add_argument("--grasp_mode", choices=("attach", "pinch"), default=None,
+                   help="attach: attach-on-close; pinch: physical friction grasp (default: the task's own); stored "
+                        "with the dataset, and `generate` uses the same")
     r.add_argument("--overwrite", action="store_true")
 
     a = sub.add_parser("annotate", help="store hand-given subtask boundaries with a source dataset")
@@ -236,7 +243,8 @@ def cmd_record(args: argparse.Namespace) -> int:
     from softmimicgen.recording import record_source
 
     res = record_source(args.task, args.output, num_demos=args.num_demos, seed=args.seed, cameras=args.cameras,
-                        image_size=args.image_size, overwrite=args.overwrite, action_space=args.action_space)
+                        image_size=args.image_size, overwrite=args.overwrite, action_space=args.action_space,
+                        grasp_mode=args.grasp_mode)
     skipped = f" (skipped failed seeds {res.failed_seeds})" if res.failed_seeds else ""
     print(f"recorded {res.num_demos} source demos of {args.task} in {res.wall_s:.1f} s -> {res.output}{skipped}")
     return 0

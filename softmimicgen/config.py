@@ -27,6 +27,7 @@ if TYPE_CHECKING:
 MODES = ("soft", "soft-rpm", "mimicgen")
 DISTRIBUTIONS = ("source", "target")
 ACTION_SPACES = ("eef", "joint")
+GRASP_MODES = ("attach", "pinch")
 PRESET_DIR = Path(__file__).resolve().parent / "presets"
 
 
@@ -133,6 +134,9 @@ class GenerationConfig:
     max_condition: float = 10.0  # reject warps whose Jacobian condition number exceeds this
     rpm_points: int = 200  # point-cloud size in soft-rpm mode
     action_space: str = "eef"  # eef (absolute end-effector poses) | joint (the IK's joint-position targets)
+    # attach (attach-on-close equality) | pinch (physical friction grasp by the finger pads); None = the mode the
+    # source was recorded with (``generate`` resolves it before the first attempt; a different mode is refused)
+    grasp_mode: str | None = None
     registration: RegistrationConfig = field(default_factory=RegistrationConfig)  # fit settings per kind
 
     def __post_init__(self) -> None:
@@ -174,6 +178,8 @@ class GenerationConfig:
         _integer(self.rpm_points, "rpm_points", 4)
         if self.action_space not in ACTION_SPACES:
             raise ConfigError(f"--action_space must be one of {', '.join(ACTION_SPACES)}, got {self.action_space!r}")
+        if self.grasp_mode is not None and self.grasp_mode not in GRASP_MODES:
+            raise ConfigError(f"--grasp_mode must be one of {', '.join(GRASP_MODES)}, got {self.grasp_mode!r}")
         self._validate_registration()
 
     def _validate_registration(self) -> None:
@@ -193,9 +199,10 @@ class GenerationConfig:
                 raise ConfigError(f"--registration.{kind}: {e}") from e
 
     def env_kwargs(self) -> dict[str, Any]:
-        """Task-constructor arguments of this config besides cameras: ``task_kwargs`` and the action space."""
+        """Task-constructor arguments of this config besides cameras: ``task_kwargs``, the action space and the grasp
+        mode (only for tasks that take one: see :func:`grasp_mode_kwargs`)."""
         extra = {"action_space": self.action_space} if self.action_space != "eef" else {}
-        return {**self.task_kwargs, **extra}
+        return {**self.task_kwargs, **extra, **grasp_mode_kwargs(self.task, self.grasp_mode)}
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -226,6 +233,60 @@ class GenerationConfig:
         if self.mode == "mimicgen" and self.selection_strategy is None and by_cost:
             spec = replace(spec, selection_strategy="nearest_object")  # MimicGen has no registration cost
         return spec
+
+
+def task_grasp_modes(task: str) -> tuple[tuple[str, ...], str]:
+    """``(modes, default)``: the grasp modes task ``task`` can be built with and the one it uses by default.
+
+    A task whose constructor takes ``grasp_mode`` (every composed robot task) offers both :data:`GRASP_MODES`, with
+    its ``default_grasp_mode``; any other task (the MuJoCo-free toys) has only its fixed ``grasp_mode``.
+    """
+    import inspect
+
+    from softmimicgen.sim.registry import task_class
+
+    cls = task_class(task)
+    try:
+        takes = "grasp_mode" in inspect.signature(cls).parameters
+    except (TypeError, ValueError):
+        takes = False
+    if takes:
+        return GRASP_MODES, str(getattr(cls, "default_grasp_mode", GRASP_MODES[0]))
+    fixed = str(getattr(cls, "grasp_mode", GRASP_MODES[0]))
+    return (fixed,), fixed
+
+
+def grasp_mode_kwargs(task: str, grasp_mode: str | None) -> dict[str, Any]:
+    """Task-constructor arguments that select ``grasp_mode`` (``{}`` for ``None`` or a task without modes).
+
+    Raises a one-line :class:`ConfigError` when the task cannot be built with that mode.
+    """
+    if grasp_mode is None:
+        return {}
+    modes, _ = task_grasp_modes(task)
+    if grasp_mode not in modes:
+        raise ConfigError(f"--grasp_mode={grasp_mode}: task {task!r} has no such grasp mode (it has: "
+                          f"{', '.join(modes)})")
+    return {"grasp_mode": grasp_mode} if len(modes) > 1 else {}
+
+
+def resolve_grasp_mode(cfg: GenerationConfig, recorded: str | None, source: str = "the source") -> GenerationConfig:
+    """``cfg`` with the grasp mode filled in from the source's: ``recorded`` is the mode stored in the source's
+    metadata (``None`` for sources recorded before the mode was stored: those used the task's default).
+
+    A ``cfg.grasp_mode`` that differs from the source's is refused (one-line :class:`ConfigError`): the source's
+    gripper timing and grasp heights were made for its mode. Tasks without grasp modes keep ``grasp_mode=None``.
+    """
+    modes, default = task_grasp_modes(cfg.task)
+    recorded = recorded or default
+    if cfg.grasp_mode is not None and cfg.grasp_mode != recorded:
+        raise ConfigError(f"--grasp_mode={cfg.grasp_mode}: {source} was recorded with grasp_mode={recorded}; "
+                          f"generate with --grasp_mode={recorded} (or leave it out), or record a source with "
+                          f"`softmimicgen record-source --grasp_mode={cfg.grasp_mode}`")
+    if recorded not in modes:
+        raise ConfigError(f"{source} was recorded with grasp_mode={recorded}, which task {cfg.task!r} does not "
+                          f"have ({', '.join(modes)})")
+    return replace(cfg, grasp_mode=recorded if len(modes) > 1 else None)
 
 
 def registration_from_dict(values: dict[str, Any]) -> RegistrationConfig:

@@ -68,13 +68,16 @@ def replay_episode(root: Path, episode: int, sidecar: dict[str, Any], size: int,
                    distribution: str | None = None) -> list[np.ndarray]:
     """Frames of one episode rendered by resetting its task from the episode's scene seed and replaying its actions
     (``size`` x ``size`` px, the task's scene camera unless ``camera``)."""
+    from softmimicgen.config import grasp_mode_kwargs
     from softmimicgen.datasets import read_frames
     from softmimicgen.sim.registry import make_task
+    from softmimicgen.source import source_grasp_mode
 
     config = sidecar.get("config") or {}
     kwargs = dict(config.get("task_kwargs") or {})
     if config.get("action_space", "eef") != "eef":
         kwargs["action_space"] = config["action_space"]
+    kwargs.update(grasp_mode_kwargs(sidecar["task"], source_grasp_mode(sidecar)))  # replay with the recorded grasp
     dist = distribution or config.get("distribution") or ("source" if sidecar.get("kind") != "generated" else
                                                           "target")
     cols = read_frames(root, ["action", "datagen.scene_seed", "episode_index"])

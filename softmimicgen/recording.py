@@ -48,6 +48,7 @@ def record_source(
     max_tries_factor: int = 3,
     show_progress: bool = True,
     action_space: str = "eef",
+    grasp_mode: str | None = None,
 ) -> RecordResult:
     """Record ``num_demos`` successful scripted demonstrations in the source distribution D.
 
@@ -55,7 +56,11 @@ def record_source(
     ``max_tries_factor * num_demos`` tries. Writes a LeRobotDataset with datagen features at ``output``.
     ``action_space="joint"`` records the joint-position targets the IK produced as ``action`` (what real robot
     datasets carry) instead of absolute end-effector poses; the datagen features are the same either way.
+    ``grasp_mode`` (``"attach"`` | ``"pinch"``; ``None`` = the task's ``default_grasp_mode``) builds the task with that
+    grasp; the mode used is stored in the dataset's metadata (``meta/softmimicgen.json``: ``grasp_mode``), and
+    ``generate`` refuses to use the source with another mode.
     """
+    from softmimicgen.config import grasp_mode_kwargs
     from softmimicgen.datasets import DatasetError, check_output_location
     from softmimicgen.sim.registry import make_task
 
@@ -69,16 +74,18 @@ def record_source(
     check_output_location(output)
     if output.exists() and not overwrite:  # before building the task: refusals are instant
         raise DatasetError(f"output {output} already exists (pass --overwrite to replace it)")
+    grasp = grasp_mode_kwargs(task, grasp_mode)  # unknown task / mode: one line before anything is written
     extra = {"action_space": action_space} if action_space != "eef" else {}
     try:
-        env = make_task(task, **camera_kwargs(cameras, image_size), **extra)
+        env = make_task(task, **camera_kwargs(cameras, image_size), **extra, **grasp)
     except TypeError as e:
         raise ValueError(f"--action_space={action_space}: task {task!r} has no joint action space") from e
     t0 = time.perf_counter()
     seeds: list[int] = []
     failed: list[int] = []
     env.reset(seed, "source")
-    sidecar = {**env_sidecar(env), "kind": "source", "recorded_by": "scripted_demonstrator", "base_seed": seed}
+    sidecar = {**env_sidecar(env), "kind": "source", "recorded_by": "scripted_demonstrator", "base_seed": seed,
+               "grasp_mode": env.grasp_mode}
     writer = DatasetWriter(output, env.fps, dataset_features(env), sidecar=sidecar, overwrite=overwrite)
     with writer, tqdm(total=num_demos, desc=f"record {task}", unit="demo", disable=not show_progress) as bar:
         s = seed

@@ -30,7 +30,7 @@ import shutil
 import sys
 import time
 from concurrent.futures import FIRST_COMPLETED, Future, wait
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -352,7 +352,8 @@ def check_task_kwargs(task: str, kwargs: dict[str, Any]) -> None:
     """Refuse ``--task_kwargs`` keys the task's constructor does not take (and those ``generate`` sets itself)."""
     from softmimicgen.sim.registry import task_class
 
-    own = {"cameras": "--cameras", "image_size": "--image_size", "action_space": "--action_space"}
+    own = {"cameras": "--cameras", "image_size": "--image_size", "action_space": "--action_space",
+           "grasp_mode": "--grasp_mode"}
     for key, flag in own.items():
         if key in kwargs:
             raise ConfigError(f"--task_kwargs: {key!r} is set by {flag}, not by --task_kwargs")
@@ -421,6 +422,14 @@ def validate_run(run: RunConfig) -> None:
     check_source_values(library)
 
 
+def resolve_source_grasp_mode(run: RunConfig) -> GenerationConfig:
+    """``run.generation`` with the grasp mode the source was recorded with (one-line refusal for another mode)."""
+    from softmimicgen.config import resolve_grasp_mode
+    from softmimicgen.source import source_grasp_mode
+
+    return resolve_grasp_mode(run.generation, source_grasp_mode(read_sidecar(run.source)), f"--source {run.source}")
+
+
 def generate(run: RunConfig) -> dict[str, Any]:
     """Run (or resume) a generation; returns the stats (``stats["complete"]``: all ``num_demos`` were made).
 
@@ -429,6 +438,7 @@ def generate(run: RunConfig) -> dict[str, Any]:
     produce a dataset (nothing succeeded, disk full, ...).
     """
     validate_run(run)
+    run = replace(run, generation=resolve_source_grasp_mode(run))  # the source's grasp mode; another is refused
     cfg = run.generation
     work, done, lock = prepare_work(run)
     try:

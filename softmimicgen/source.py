@@ -146,6 +146,16 @@ def _commands(column: np.ndarray) -> np.ndarray:
     return arr[:, 0].copy() if arr.shape[1] == 1 else arr
 
 
+def source_grasp_mode(sidecar: dict[str, Any]) -> str | None:
+    """The grasp mode a source dataset was recorded with (``"attach"`` | ``"pinch"``), from its sidecar: the
+    top-level ``grasp_mode`` written by ``record-source``, else the scene metadata's; ``None`` when neither is there
+    (then the source used its task's default mode)."""
+    mode = sidecar.get("grasp_mode")
+    if mode is None and isinstance(sidecar.get("scene"), dict):
+        mode = sidecar["scene"].get("grasp_mode")
+    return mode if isinstance(mode, str) else None
+
+
 def first_rise(signal: np.ndarray, after: int) -> int | None:
     """Index of the first 0->1 transition of a boolean signal strictly after frame ``after`` (the new-1 frame)."""
     s = np.asarray(signal, bool)

@@ -118,6 +118,17 @@ BAD_INPUTS = [
      "garbage/meta/softmimicgen.json is corrupt"),
     ("record bad int", ["record-source", "--task=toy_reach", "--output={r}/o", "--num_demos=x"], "--num_demos"),
     ("render unknown task", ["render", "--task=nope", "--output={r}/o.png"], "unknown task 'nope'"),
+    ("grasp mode unknown", GEN + ["--source={r}/src", "--output={r}/o", "--grasp_mode=weld"],
+     "--grasp_mode must be one of attach, pinch, got 'weld'"),
+    ("grasp mode not the source's", GEN + ["--source={r}/src", "--output={r}/o", "--grasp_mode=pinch"],
+     "/src was recorded with grasp_mode=attach; generate with --grasp_mode=attach"),
+    ("grasp mode in task_kwargs",
+     GEN + ["--source={r}/src", "--output={r}/o", '--task_kwargs={{"grasp_mode": "pinch"}}'],
+     "'grasp_mode' is set by --grasp_mode"),
+    ("record grasp mode unknown", ["record-source", "--task=toy_reach", "--output={r}/o", "--grasp_mode=weld"],
+     "--grasp_mode: invalid choice: 'weld'"),
+    ("record grasp mode the task lacks", ["record-source", "--task=toy_reach", "--output={r}/o", "--grasp_mode=pinch"],
+     "--grasp_mode=pinch: task 'toy_reach' has no such grasp mode"),
 ]
 
 

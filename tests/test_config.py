@@ -67,6 +67,7 @@ def test_every_setting_is_a_flag(name):
               "max_interpolation_speed": "0.3", "max_interpolation_angular_speed": "1.0", "settle_steps": "4",
               "grasp_point_warp": "false", "tracking_threshold": "0.05", "tracking_patience": "3",
               "grasp_patience": "4", "max_condition": "20", "rpm_points": "100", "action_space": "joint",
+              "grasp_mode": "pinch",
               "registration.tps.bend_coef": "0.001", "registration.tps.rot_coef": "[0.1, 0.2, 0.3]",
               "registration.tps.prealign": "false", "registration.tps.normal_offset": "0.01",
               "registration.rpm.n_iter": "5", "registration.rpm.bend_init": "0.5",
