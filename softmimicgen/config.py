@@ -246,10 +246,17 @@ def task_grasp_modes(task: str) -> tuple[tuple[str, ...], str]:
     from softmimicgen.sim.registry import task_class
 
     cls = task_class(task)
-    try:
-        takes = "grasp_mode" in inspect.signature(cls).parameters
-    except (TypeError, ValueError):
-        takes = False
+    takes = False
+    for klass in cls.__mro__:  # a task's __init__ may pass grasp_mode on to its base class through **kwargs
+        if "__init__" not in vars(klass):
+            continue
+        try:
+            params = inspect.signature(klass.__init__).parameters
+        except (TypeError, ValueError):
+            break
+        takes = "grasp_mode" in params
+        if takes or not any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
+            break
     if takes:
         return GRASP_MODES, str(getattr(cls, "default_grasp_mode", GRASP_MODES[0]))
     fixed = str(getattr(cls, "grasp_mode", GRASP_MODES[0]))
