@@ -182,6 +182,17 @@ class ComposedTaskEnv(TaskEnv):
     def _after_reset(self) -> None:  # noqa: B027 - optional hook
         """Called at the end of ``reset`` (e.g. to record initial object state)."""
 
+    def early_failure(self, current: dict[str, str | None]) -> str | None:
+        """Fail fast: a reason string once the running attempt has *certainly* failed, else None (the default).
+
+        The generator calls it after every control step (settle steps included) with ``current``: arm -> name of
+        the subtask that arm is executing (or last executed; None before its first one). A string stops the attempt
+        at once as a ``task_failure`` with that string as its detail, so return one only for states
+        :meth:`is_success` cannot recover from (the object dropped off the table, the tower toppled). It must only
+        observe (no physics change, no random numbers) and be cheap; :attr:`step_count` gives the control step.
+        """
+        return None
+
     # --- binding ----------------------------------------------------------------------------------------------------
     def _eef_spec(self, arm: str) -> EndEffectorSpec:
         for robot in self.robots:

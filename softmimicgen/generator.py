@@ -512,6 +512,7 @@ def run_attempt(env, library: SourceLibrary, config: GenerationConfig, attempt: 
     grasp = GraspMonitor(tuple(env.arms), config.grasp_patience)
     failure: _Failure | None = None
     settle_left = config.settle_steps
+    early_failure = getattr(env, "early_failure", None)  # ComposedTaskEnv's fail-fast hook (None: not offered)
     try:
         while True:
             records += _plan_ready(env, library, config, registrar, states, sched, steps, rng)
@@ -548,6 +549,10 @@ def run_attempt(env, library: SourceLibrary, config: GenerationConfig, attempt: 
             lost = grasp.update(env, grippers)
             if lost is not None:
                 raise _Failure(lost[0], states[lost[1]].current)
+            if early_failure is not None:
+                reason = early_failure({arm: _subtask_name(st) for arm, st in states.items()})
+                if reason is not None:  # the task says the attempt can no longer succeed: stop it now
+                    raise _Failure(TASK_FAILURE, _current(states), str(reason))
         success = bool(env.is_success())
         if not success:
             failure = _Failure(TASK_FAILURE, _current(states), env.failure_reason())
@@ -580,6 +585,11 @@ def mujoco_errors() -> type[Exception]:
         return mujoco.FatalError
     except (ImportError, AttributeError):
         return RuntimeError
+
+
+def _subtask_name(state: _ArmState) -> str | None:
+    """Name of the subtask the arm executes (or last executed), None before its first one."""
+    return state.record.name if state.record is not None else None
 
 
 def _current(states: dict[str, _ArmState]) -> str | None:
