@@ -13,7 +13,10 @@ the pieces a co-training loop needs:
   :meth:`~MixtureDataset.sampler` drawing frames with the given dataset weights (e.g. 0.1 sim / 0.9 real) or with
   per-episode balancing inside each dataset;
 * :func:`combined_stats`: normalisation statistics of the mixture *as sampled* (weighted mean and variance by the
-  law of total variance, min/max over all, counts summed).
+  law of total variance, min/max over all, counts summed);
+* :class:`InMemoryMixture`: the fast path for small non-video mixtures: every frame of every dataset read once into
+  tensors (``softmimicgen.fast_train.InMemoryFrames``: lerobot's delta-timestamp windows and padding), mapped,
+  normalised once, and batches drawn with the mixture's weights without a ``DataLoader``.
 """
 
 from __future__ import annotations
@@ -50,6 +53,11 @@ class FeatureMapping:
 
     def key(self, source_key: str) -> str:
         return self.rename.get(source_key, source_key)
+
+    def source_key(self, mixture_key: str, source_keys: Sequence[str]) -> str | None:
+        """The dataset key (among ``source_keys``, not dropped) that becomes ``mixture_key``, if any."""
+        found = [k for k in source_keys if k not in self.drop and self.key(k) == mixture_key]
+        return found[0] if found else None
 
     def features(self, features: Mapping[str, Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
         """The mapped feature specs (shape and names follow ``select``)."""
@@ -225,18 +233,26 @@ class MixtureDataset:
 
     Indexing runs over the concatenation (dataset 0's frames first); :meth:`sampler` draws with the mixture's
     weights. ``keys``: the mixture features to keep and check (default: those all datasets share after mapping).
-    ``delta_timestamps`` and other keyword arguments go to every ``LeRobotDataset``.
+    ``delta_timestamps`` (keyed by mixture features, seconds) is translated to every dataset's own keys; it and
+    other keyword arguments go to every ``LeRobotDataset``.
     """
 
     def __init__(self, sources: Sequence[MixtureSource], keys: Sequence[str] | None = None,
                  balance: str = "dataset", datasets: Sequence[Any] | None = None, **dataset_kwargs: Any) -> None:
         if datasets is None:
-            from lerobot.datasets.lerobot_dataset import LeRobotDataset
+            from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
 
             from softmimicgen.datasets import VIDEO_BACKEND
 
             dataset_kwargs.setdefault("video_backend", VIDEO_BACKEND)
-            datasets = [LeRobotDataset(s.repo_id, root=s.root, **dataset_kwargs) for s in sources]
+            delta = dataset_kwargs.pop("delta_timestamps", None)
+            datasets = []
+            for s in sources:
+                own = None
+                if delta is not None:
+                    names = list(LeRobotDatasetMetadata(s.repo_id, root=s.root).features)
+                    own = {sk: v for k, v in delta.items() if (sk := s.mapping.source_key(k, names)) is not None}
+                datasets.append(LeRobotDataset(s.repo_id, root=s.root, delta_timestamps=own, **dataset_kwargs))
         self.sources, self.datasets = list(sources), list(datasets)
         self.features = reconcile(self.sources, [d.meta for d in self.datasets], keys)
         self.keys = list(self.features)
@@ -280,3 +296,73 @@ class MixtureDataset:
         gen = torch.Generator().manual_seed(int(seed))
         return torch.utils.data.WeightedRandomSampler(torch.as_tensor(self.weights, dtype=torch.double),
                                                       num_samples=int(num_samples), replacement=True, generator=gen)
+
+
+class InMemoryMixture:
+    """A :class:`MixtureDataset`'s frames in memory, for training small low-dim policies fast on CPU.
+
+    Every dataset's columns ``keys`` (mixture names) are read once through
+    :class:`softmimicgen.fast_train.InMemoryFrames` (the same delta-timestamp windows and ``<key>_is_pad`` as
+    ``LeRobotDataset.__getitem__``), renamed and index-selected by the dataset's :class:`FeatureMapping`.
+    :meth:`sample` draws ``batch_size`` frames with the mixture's per-frame weights (with replacement, as
+    :meth:`MixtureDataset.sampler`) and gathers them: what a ``DataLoader`` over the mixture with that sampler
+    yields, grouped by dataset inside the batch. Video features are refused (decode them with the DataLoader path).
+    """
+
+    def __init__(self, mixture: MixtureDataset, keys: Sequence[str] | None = None) -> None:
+        import torch
+
+        from softmimicgen.fast_train import InMemoryFrames
+
+        self.keys = list(keys if keys is not None else [k for k in mixture.keys
+                                                        if mixture.features[k]["dtype"] not in ("string",)])
+        self.frames = []
+        for src, ds in zip(mixture.sources, mixture.datasets, strict=True):
+            names = list(ds.meta.features)
+            own = [src.mapping.source_key(k, names) for k in self.keys]
+            missing = [k for k, o in zip(self.keys, own, strict=True) if o is None]
+            if missing:
+                raise MixtureError(f"{src.label} has no feature for {missing}")
+            frames = InMemoryFrames(ds, own)
+            data, delta = {}, {}
+            for mkey, okey in zip(self.keys, own, strict=True):
+                col = frames.data[okey]
+                if mkey in src.mapping.select:
+                    col = col[..., list(src.mapping.select[mkey])].contiguous()
+                data[mkey] = col
+                if okey in frames.delta_indices:
+                    delta[mkey] = frames.delta_indices[okey]
+            frames.data = {**{k: v for k, v in frames.data.items() if k not in own}, **data}
+            frames.delta_indices, frames.keys = delta, list(self.keys)
+            self.frames.append(frames)
+        sizes = [f.num_frames for f in self.frames]
+        if sizes != [len(d) for d in mixture.datasets]:
+            raise MixtureError(f"frame counts {sizes} differ from the datasets' lengths")
+        self.offsets = np.cumsum([0, *sizes])
+        self.weights = torch.as_tensor(mixture.weights, dtype=torch.double)
+
+    def normalize_(self, preprocessor: Any, keys: Sequence[str]) -> None:
+        """Normalise the columns ``keys`` of every dataset once with the policy's ``preprocessor`` (element-wise,
+        so gathering normalised frames equals normalising gathered frames)."""
+        for frames in self.frames:
+            frames.normalize_(preprocessor, keys)
+
+    def sample(self, batch_size: int, generator: Any) -> dict[str, Any]:
+        """``batch_size`` frames drawn with the mixture's weights (``generator``: a ``torch.Generator``), collated;
+        ``mixture_source`` (B,) says which dataset each row came from."""
+        import torch
+
+        idx = torch.multinomial(self.weights, int(batch_size), replacement=True, generator=generator)
+        parts, sources = [], []
+        for d, frames in enumerate(self.frames):
+            lo, hi = int(self.offsets[d]), int(self.offsets[d + 1])
+            rows = idx[(idx >= lo) & (idx < hi)] - lo
+            if len(rows):
+                parts.append(frames.batch(rows))
+                sources.append(torch.full((len(rows),), d, dtype=torch.long))
+        out: dict[str, Any] = {}
+        for key in parts[0]:
+            vals = [p[key] for p in parts]
+            out[key] = sum(vals, []) if isinstance(vals[0], list) else torch.cat(vals)
+        out["mixture_source"] = torch.cat(sources)
+        return out

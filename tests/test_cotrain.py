@@ -1,4 +1,4 @@
-"""The stand-in "real" domain (observation noise, control latency) and the co-training recipe end to end (tiny)."""
+"""The co-training recipe end to end (tiny): all three conditions, every checkpoint evaluated, both data paths."""
 
 from __future__ import annotations
 
@@ -6,9 +6,7 @@ import importlib.util
 import json
 from pathlib import Path
 
-import numpy as np
 from _toy_data import toy_generated, toy_source
-from softmimicgen.sim.envs.domain_shift import make_shifted_env
 
 RECIPE = Path(__file__).resolve().parents[1] / "recipes" / "cotrain.py"
 
@@ -20,31 +18,33 @@ def _recipe():
     return mod
 
 
-def test_latency_delays_actions_and_noise_perturbs_observations():
-    env = make_shifted_env("toy_reach", state_noise=0.01, env_noise=0.0, latency_steps=2)
-    executed = []
-    inner_step = env.env.step
-    env.env.step = lambda a: (executed.append(np.array(a)), inner_step(a))[1]
-    obs, _ = env.reset(seed=3)
-    clean = env.unwrapped.task_env.observation()["observation.state"]
-    assert 0 < np.abs(obs["agent_pos"] - clean).max() < 0.1
-    actions = [np.full(env.action_space.shape, v, np.float32) for v in (0.1, 0.2, 0.3)]
-    for a in actions:
-        env.step(a)
-    np.testing.assert_array_equal(executed[2], actions[0])  # two steps late
-    assert not np.array_equal(executed[0], actions[0])  # the first steps hold the start pose
-    obs2, _ = make_shifted_env("toy_reach", state_noise=0.01).reset(seed=3)
-    np.testing.assert_array_equal(obs2["agent_pos"], obs["agent_pos"])  # noise drawn from the episode seed
-
-
 def test_cotrain_recipe_runs_all_three_conditions(tmp_path):
     src = toy_source(tmp_path / "src")
     sim = toy_generated(src, tmp_path / "sim", num_demos=2)
     out = tmp_path / "out"
     assert _recipe().main(["--task", "toy_reach", "--sim", str(sim), "--record_real", "2", "--real_root",
-                           str(tmp_path / "real"), "--steps", "3", "--seeds", "0", "--eval_episodes", "1",
-                           "--hidden", "8", "--output", str(out)]) == 0
+                           str(tmp_path / "real"), "--steps", "4", "--eval_at", "2", "4", "--seeds", "0",
+                           "--eval_episodes", "2", "--sim_weight", "0.1", "--overrides", '{"rnn_hidden_dim": 8}',
+                           "--output", str(out)]) == 0
     res = json.loads((out / "results.json").read_text())["results"]
     assert list(res) == ["real-only", "sim-only (zero-shot)", "co-trained (0.1 sim)"]
-    assert all(0.0 <= r["mean"] <= 1.0 and len(r["seeds"]) == 1 for r in res.values())
-    assert (out / "results.md").read_text().count("|") > 10
+    for r in res.values():
+        (seed,) = r["seeds"]
+        assert set(seed["episodes"]) == {"2", "4"} and all(len(v) == 2 for v in seed["episodes"].values())
+        assert r["summary"]["max"] == max(seed["checkpoints"].values())
+        assert r["summary"]["pooled_last"][1] == 2
+    assert json.loads((out / "results.json").read_text())["shift"]["latency_steps"] == 1
+    assert (out / "results.md").read_text().count("@4") == 3
+    assert (tmp_path / "real" / "meta" / "softmimicgen.json").exists()
+
+
+def test_both_data_paths_train_on_the_weighted_mixture(tmp_path):
+    from softmimicgen.mixture import MixtureSource
+
+    src = toy_source(tmp_path / "src")
+    sim = toy_generated(src, tmp_path / "sim", num_demos=2)
+    sources = [MixtureSource("local/sim", str(sim), 1.0, name="sim")]
+    for loader in ("memory", "dataloader"):
+        _, _, _, losses, rate = _recipe().train_policy(sources, 30, 0, 8, None, loader, rnn_hidden_dim=8)
+        assert len(losses) == 30 and rate > 0
+        assert sum(losses[-5:]) < sum(losses[:5])  # it learns

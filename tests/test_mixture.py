@@ -124,3 +124,23 @@ def test_reconciliation_errors_name_the_feature(data):
             MixtureDataset(_sources(sim, js), keys=KEYS)
     finally:
         sim_side.unlink()
+
+
+def test_in_memory_mixture_gathers_what_the_dataset_returns(data):
+    import torch
+
+    from softmimicgen.mixture import InMemoryMixture
+
+    _, sim, real = data
+    delta = {"observation.state": [-0.1, 0.0], "action": [0.0, 0.1, 0.2]}  # fps 10: frames -1..0 and 0..2
+    mix = MixtureDataset(_sources(sim, real), keys=KEYS, delta_timestamps=delta)
+    mem = InMemoryMixture(mix, KEYS)
+    n_sim = len(mix.datasets[0])
+    for index in (0, 5, n_sim - 1, n_sim, n_sim + 7, len(mix) - 1):  # episode edges pad; real rows are remapped
+        d, i = mix.locate(index)
+        got, want = mem.frames[d].batch(torch.tensor([i])), mix[index]
+        for key in (*KEYS, "observation.state_is_pad", "action_is_pad"):
+            np.testing.assert_allclose(got[key][0].numpy(), np.asarray(want[key]), atol=1e-6, err_msg=key)
+    batch = mem.sample(4000, torch.Generator().manual_seed(0))
+    assert batch["observation.state"].shape == (4000, 2, 4) and batch["action"].shape == (4000, 3, 10)
+    assert abs(float((batch["mixture_source"] == 1).float().mean()) - 0.9) < 0.03
