@@ -49,7 +49,7 @@ class TowerConfig:
     height: float = 0.02
     mass: float = 0.04
     friction: float = 0.4
-    pink_layer: int = 2
+    pink_layer: int = 3
     pink_slot: int = 2
     pink_range: float = 0.35
     pink_damping: float = 0.05

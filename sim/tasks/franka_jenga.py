@@ -1,28 +1,46 @@
-"""``franka_jenga``: whip the pink block out of a Jenga-like tower with a rope whip held by the Panda.
+"""``franka_jenga``: whip the pink block out of a Jenga-like tower with a whip held in the Panda's hand.
 
 Scene: a 4-layer tower of 0.10 x 0.033 x 0.02 m blocks (3 per layer, alternating directions; 11 free blocks) on the
-table, and one pink block (layer 2, outer slot 2) that moves only in the table plane (slide x/y + hinge z) and sticks
-out of the tower face by ``protrusion`` (7.5 cm of its 10 cm) along its length. The pink block's contacts use friction
-0.15 (the other blocks 0.4), so pulling it out does not drag the block above it off the tower. The whip - a 4 cm
-handle and a 0.36 m elastic rod (21 vertices, the first 2 pinned to the handle) - is fixed in the Panda's hand from
-the start, hanging along the tool axis (the gripper command only closes the fingers on the handle; it never releases
-the whip). The tower stands with the pink block protruding towards the robot (tower yaw ~ pi).
+table, and one pink block (top layer 3, outer slot 2) that moves only in the table plane (slide x/y + hinge z). The
+pink block starts **fully inside** the tower (no protrusion): its two end faces are flush with the tower's faces.
+Its contacts use friction 0.15 (the other blocks 0.4). The whip (:mod:`softmimicgen.sim.objects.whip`) is a 6 cm
+square handle (a free body) and an elastic rod (21 vertices, 0.342 m from the handle end to the tip, 50 g). The
+hand holds the handle across its width:
 
-The arm starts raised (tool at (0.45, 0, 0.5) m pointing down, so the hanging whip clears the table), moves the whip
-beside the tower, lets it settle, then sweeps it sideways across the protruding part of the pink block (tool 0.4 m
-above the table, the rod tip ~3.5 cm above it, along the tower-frame line x = L/2 + 2.5 cm, 0.5 m in 1 s), which
-knocks the block out sideways (it slides ~0.2-0.35 m), then rises 0.2 m while retreating 0.1 m out of the
-block's path.
+* ``grasp_mode="pinch"`` (default): by friction only - the finger pads squeeze the handle (gripper command 1.0,
+  servo 1000 N/m, handle friction 1.0, condim 4); nothing ties the whip to the hand.
+* ``grasp_mode="attach"``: attach-on-close welds the handle to the hand at reset (the only grasp target); the
+  fingers close on it as in pinch mode.
 
-Distributions (tower frame: centre on the table, yaw; see :mod:`softmimicgen.sim.objects.jenga`):
+The arm starts raised (tool at (0.45, 0, 0.5) m pointing down, so the hanging whip clears the table), carries the
+whip to the pink block's end face, lets it settle, then sweeps it along the pink block's length (tower-frame line
+``x`` = the block's centre line, from ``y = +0.16`` to ``-0.12`` m in 0.8 s, rod tip ``strike_tip_z`` above the
+table: between the top of layer 2 and the top of the tower), so the lower rod pushes the block out of its slot
+through the tower's far face; then it rises 0.2 m, out of the block's path, and holds.
 
-* ``"source"`` (D): centre (0.62, 0.0) +-1 cm, yaw pi +-3 deg, protrusion 0.075 +-0.003 m.
-* ``"target"`` (D'): centre +-5 cm in x and y, yaw pi +-20 deg, protrusion 0.065-0.085 m.
+Distributions (tower frame: centre on the table, yaw; see :mod:`softmimicgen.sim.objects.jenga`; whip shape: see
+:meth:`softmimicgen.sim.objects.whip.Whip.set_shape`; grip: the handle centre's offset from the tool point along the
+tool axis, + = further out, so the whip hangs lower; tilt: the handle's rotation in the hand about the finger-travel
+axis):
+
+==================== ======================== ==================================
+quantity             ``"source"`` (D)          ``"target"`` (D')
+==================== ======================== ==================================
+tower centre         (0.62, 0.0) +-1 cm       (0.62, 0.0) +-5 cm in x and y
+tower yaw            pi +-3 deg               pi +-20 deg
+pink protrusion      0 (fully inside)         0 (fully inside)
+whip length scale    1 +-0.005                0.97 .. 1.03 (rod 0.332 .. 0.352 m)
+whip stiffness scale 1 +-5 %                  0.5 .. 2 (log-uniform; Young 2.5e6 .. 1e7 Pa)
+whip tip mass        0 .. 1 g                 0 .. 10 g
+grip offset          0 +-1 mm                 +-5 mm
+handle tilt          0 +-1 deg                +-8 deg
+==================== ======================== ==================================
 
 Success (checked at the final step): the pink block's footprint entirely outside the tower footprint (the square of
-side ``L = 0.10`` m of the bottom layer's frame) enlarged by ``margin`` (default 0.01 m) on every side, and the pink
-block at rest (slower than 5 cm/s). ``tower_standing`` (every other block within 1 cm of its layer height) is reported
-as a subtask signal only; it is not part of success.
+side ``L = 0.10`` m of the bottom layer's frame) enlarged by ``margin`` (default 0.01 m) on every side, the pink
+block at rest (slower than 5 cm/s), **and the rest of the tower standing** (every other block within 1 cm of its
+layer height: ``tower_standing``). Failure reasons: ``pink_in_tower`` (never moved 1 cm), ``pink_not_out``,
+``pink_moving``, ``tower_toppled``, ``whip_dropped`` (the handle left the hand, pinch mode).
 """
 
 from __future__ import annotations
@@ -36,15 +54,23 @@ from ..franka_task import ROBOT_PREFIX, FrankaTaskEnv
 from ..objects.jenga import JengaTower, PinkBlock, TowerConfig, rect_overlap
 from ..objects.whip import Whip, WhipConfig
 from ..registry import register_task
-from ..robots.panda import PANDA, TOOL_OFFSET_Z
+from ..robots.panda import PANDA
 from ..spec import SubtaskSpec, TaskSpec
 
 TOWER_CENTER = np.array([0.62, 0.0])
 TOWER_YAW = np.pi
 #: raised start pose of the tool (world, metres): the hanging whip clears the table and the tower
 START_TOOL_POS = np.array([0.45, 0.0, 0.5])
-#: gripper command that closes the fingers on the 2 cm handle
-HANDLE_GRIP = 0.75
+#: gripper command while holding the handle (fully closed: the pads squeeze the 2 cm handle)
+HANDLE_GRIP = 1.0
+
+#: (low, high) per whip / grip quantity and distribution (see the module doc)
+WHIP_RANGES = {
+    "source": {"length": (0.995, 1.005), "stiffness": (0.95, 1.05), "tip_mass": (0.0, 0.001),
+               "grip": (-0.001, 0.001), "tilt": (-np.deg2rad(1), np.deg2rad(1))},
+    "target": {"length": (0.97, 1.03), "stiffness": (0.5, 2.0), "tip_mass": (0.0, 0.01),
+               "grip": (-0.005, 0.005), "tilt": (-np.deg2rad(8), np.deg2rad(8))},
+}
 
 
 @register_task("franka_jenga")
@@ -54,17 +80,21 @@ class FrankaJengaTask(FrankaTaskEnv):
 
     name = "franka_jenga"
     integrator = "discrete"
+    default_grasp_mode = "pinch"
     max_episode_steps = 200
     settle_steps = 100
-    #: nominal pink block protrusion out of the tower face (m)
-    protrusion = 0.075
-    #: demonstrator: rod tip height during the sweep (m), sweep line beyond the tower face (m), sweep duration (steps)
-    strike_tip_z = 0.035
-    strike_offset = 0.025
-    strike_steps = 20
-    #: demonstrator: after the sweep the tool rises by ``lift`` and retreats ``retreat`` along tower-frame +x (m)
+    #: nominal pink block protrusion out of the tower face (m); 0 = fully inside
+    protrusion = 0.0
+    #: demonstrator: rod tip height during the sweep (m), sweep start / end along the block (tower-frame y, m),
+    #: sweep duration (steps)
+    strike_tip_z = 0.065
+    sweep_from = 0.16
+    sweep_to = -0.12
+    strike_steps = 16
+    #: demonstrator: after the sweep the tool rises by ``lift`` (m)
     lift = 0.2
-    retreat = 0.1
+    #: the whip counts as dropped when the handle centre is farther than this from its place in the hand (m)
+    drop_distance = 0.03
     task_spec = TaskSpec(arms={"arm": (
         SubtaskSpec(name="whip_out_pink", object_ref="pink", term_signal=None, num_interpolation_steps=10,
                     num_fixed_steps=0, action_noise=0.002, soft=False),
@@ -75,6 +105,8 @@ class FrankaJengaTask(FrankaTaskEnv):
         self.margin = float(margin)
         self._tower_config = tower or TowerConfig()
         self._whip_config = whip or WhipConfig()
+        self._grip = np.zeros(2)  # (grip offset m, tilt rad) of the current episode
+        self._handle_in_hand = np.eye(4)
         super().__init__(**kwargs)
         self.tower: JengaTower = self._objects["tower"]
         self.pink: PinkBlock = self._objects["pink"]
@@ -94,39 +126,51 @@ class FrankaJengaTask(FrankaTaskEnv):
         return [PinkBlock(tower, "pink"), tower, Whip("whip", self._whip_config)]
 
     def attach_candidates(self) -> tuple[list[str], list[str]]:
-        """The whip is fixed in the hand; attach-on-close is never meant to grab anything. AttachGrasp needs one
-        candidate: the pink block (it is never within the attach radius of the tool, 0.36 m above the whip tip)."""
-        return [self._objects["tower"].pink_body], ["weld"]
+        """Attach mode welds the whip handle to the hand (nothing else is ever grasped)."""
+        return [self._objects["whip"].handle_body], ["weld"]
 
     def customize_spec(self, spec: mujoco.MjSpec) -> None:
-        whip = self._objects["whip"]
-        hand = ROBOT_PREFIX + PANDA.hand_body
-        whip.attach_to(spec, hand, np.array([0.0, 0.0, TOOL_OFFSET_Z - 0.5 * whip.config.handle_length]))
+        # stiffer friction (impedance ratio 10): the pads hold the handle with < 1 mm creep in 3 s (1: 6 mm)
+        spec.option.impratio = 10.0
         # coarser sphere/capsule tessellation: the whip is drawn as 20 capsules; halves the 84x84 render cost
         spec.visual.quality.numslices = 10
         spec.visual.quality.numstacks = 6
 
     # --- episode ----------------------------------------------------------------------------------------------------
-    initial_gripper = HANDLE_GRIP  # the fingers rest on the whip handle from the first step
+    initial_gripper = HANDLE_GRIP  # the fingers hold the whip handle from the first step
 
     def home_qpos(self, arm: str) -> np.ndarray:
         """The raised home (tool at ``START_TOOL_POS``, so the hanging whip clears the table), radians."""
         return np.array(self.home_q, dtype=float) if hasattr(self, "home_q") else super().home_qpos(arm)
 
-    def _after_reset(self) -> None:
-        if self.attach is not None:
-            self.attach.update(self.data, HANDLE_GRIP)  # latch "closed" (nothing in reach, so nothing attaches)
-
     def reset_objects(self, rng: np.random.Generator, distribution: str) -> None:
+        m, d = self.model, self.data
         if distribution == "source":
             xy = TOWER_CENTER + rng.uniform(-0.01, 0.01, size=2)
             yaw = TOWER_YAW + rng.uniform(-np.deg2rad(3), np.deg2rad(3))
-            protrusion = self.protrusion + rng.uniform(-0.003, 0.003)
         else:
             xy = TOWER_CENTER + rng.uniform(-0.05, 0.05, size=2)
             yaw = TOWER_YAW + rng.uniform(-np.deg2rad(20), np.deg2rad(20))
-            protrusion = self.protrusion + rng.uniform(-0.01, 0.01)
-        self._objects["tower"].set_pose(self.data, xy, yaw, protrusion)
+        self.tower.set_pose(d, xy, yaw, self.protrusion)
+        r = WHIP_RANGES[distribution]
+        length, tip_mass = rng.uniform(*r["length"]), rng.uniform(*r["tip_mass"])
+        stiffness = float(np.exp(rng.uniform(*np.log(r["stiffness"]))))
+        grip, tilt = rng.uniform(*r["grip"]), rng.uniform(*r["tilt"])
+        self.whip.set_shape(length, stiffness, tip_mass)
+        self._grip = np.array([grip, tilt])
+        # the handle in the hand: centre ``grip`` out along the tool axis, tilted about the finger axis (tool y)
+        c, s = np.cos(tilt), np.sin(tilt)
+        in_tool = np.eye(4)
+        in_tool[:3, :3] = [[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]]
+        in_tool[2, 3] = grip
+        mujoco.mj_kinematics(m, d)
+        self.whip.place(d, self.eef_pose() @ in_tool)
+        e = self.eefs["arm"]
+        d.qpos[e.finger_qadr] = 0.5 * self.whip.config.handle_width  # pads on the handle faces
+        mujoco.mj_kinematics(m, d)
+        self._handle_in_hand = np.linalg.inv(self.eef_pose()) @ self.whip.handle_pose(d)
+        if self.attach is not None:
+            self.attach.update(d, HANDLE_GRIP)  # weld the handle where it is
 
     # --- task -------------------------------------------------------------------------------------------------------
     def environment_nodes(self) -> np.ndarray:
@@ -138,69 +182,81 @@ class FrankaJengaTask(FrankaTaskEnv):
         """The pink block's footprint does not overlap the tower footprint enlarged by ``margin``."""
         return not rect_overlap(self.pink.corners_xy(self.data), self.tower.footprint(self.data, self.margin))
 
-    def _pink_offset(self) -> float:
-        """Distance of the pink block's centre from its slot line (tower frame, across the block), metres."""
+    def _pink_travel(self) -> float:
+        """Distance of the pink block's centre from its start in its slot (tower frame, horizontal), metres."""
         xy, yaw = self.tower.tower_frame(self.data)
         c, s = np.cos(yaw), np.sin(yaw)
         rel = self.data.xpos[self.pink.body_id, :2] - xy
-        across = -s * rel[0] + c * rel[1]
-        slot = self.tower.local_pose(*self.tower.pink_slot)[0]
-        return float(abs(across - slot[1]))
+        local = np.array([c * rel[0] + s * rel[1], -s * rel[0] + c * rel[1]])
+        slot = self.tower.local_pose(*self.tower.pink_slot, protrusion=self.protrusion)[0][:2]
+        return float(np.linalg.norm(local - slot))
 
     def _pink_speed(self) -> float:
         return self.tower.pink_speed(self.data)
 
+    def handle_slip(self) -> float:
+        """Distance of the handle centre from where the hand took it at reset (tool frame), metres."""
+        now = np.linalg.inv(self.eef_pose()) @ self.whip.handle_pose(self.data)
+        return float(np.linalg.norm(now[:3, 3] - self._handle_in_hand[:3, 3]))
+
     def is_grasping(self, arm: str = "arm") -> bool | None:
-        """The whip handle is fixed in the hand for the whole episode: the arm always holds it."""
+        """The handle is still in the hand (within ``drop_distance`` of where it was taken)."""
         self._eef(arm)
-        return True
+        return self.handle_slip() < self.drop_distance
 
     def subtask_signals(self) -> dict[str, bool]:
-        return {"pink_hit": self._pink_offset() > 0.01, "pink_out": self.pink_outside(),
-                "tower_standing": self.tower.standing(self.data)}
+        return {"pink_hit": self._pink_travel() > 0.01, "pink_out": self.pink_outside(),
+                "tower_standing": self.tower.standing(self.data), "whip_held": self.handle_slip() < self.drop_distance}
 
     def is_success(self) -> bool:
         return self.failure_reason() is None
 
     def failure_reason(self) -> str | None:
         if not self.pink_outside():
-            return "pink_in_tower" if self._pink_offset() < 0.01 else "pink_not_out"
+            if self.handle_slip() >= self.drop_distance:
+                return "whip_dropped"
+            return "pink_in_tower" if self._pink_travel() < 0.01 else "pink_not_out"
         if self._pink_speed() > 0.05:
             return "pink_moving"
+        if not self.tower.standing(self.data):
+            return "tower_toppled"
         return None
 
     def metadata(self) -> dict:
         meta = super().metadata()
         t, w = self.tower.config, self.whip.config
-        meta.update({"margin_m": self.margin, "footprint_side_m": t.length,
+        meta.update({"margin_m": self.margin, "footprint_side_m": t.length, "protrusion_m": self.protrusion,
+                     "success": "pink fully out of the footprint + margin, at rest, rest of the tower standing",
                      "tower": {"layers": t.layers, "block": [t.length, t.width, t.height], "mass": t.mass,
                                "pink": [t.pink_layer, t.pink_slot]},
                      "whip": {"num_vertices": w.num_vertices, "length": w.length, "radius": w.radius,
-                              "young": w.young, "pinned": w.pinned, "held": "fixed in the hand from the start"}})
+                              "young": w.young, "pinned": w.pinned, "handle": [w.handle_width, w.handle_length],
+                              "held": "friction grasp" if self.grasp_mode == "pinch" else "welded on close",
+                              "ranges": {k: {q: list(map(float, v)) for q, v in r.items()}
+                                         for k, r in WHIP_RANGES.items()}}})
         return meta
 
     # --- scripted demonstrator --------------------------------------------------------------------------------------
     def make_demonstrator(self, seed: int = 0):
-        """Carry the whip beside the tower (2.5 s), let it settle (0.7 s), sweep it across the protruding part of the
-        pink block (tower-frame line ``x = L/2 + strike_offset``, from ``y = -0.25`` to ``+0.25`` m in 1 s, rod tip
-        ``strike_tip_z`` above the table), rise by ``lift`` while retreating ``retreat`` along tower-frame +x, out of
-        the block's path (0.7 s), and hold (1.3 s). Open loop from the current scene."""
+        """Carry the whip to the pink block's end face (1 s), let it settle (0.7 s), sweep it along the block (tower-
+        frame line through the block's centre, ``y`` from ``sweep_from`` to ``sweep_to`` in ``strike_steps``, rod tip
+        ``strike_tip_z`` above the table: the tool height and line are corrected by the whip's measured hang), rise by
+        ``lift`` (0.5 s) and hold (1 s). Open loop from the current scene."""
         rng = np.random.default_rng(seed)
         xy, yaw = self.tower.tower_frame(self.data)
         c, s = np.cos(yaw), np.sin(yaw)
         to_world = lambda lx, ly: xy + np.array([c * lx - s * ly, s * lx + c * ly])  # noqa: E731
-        t = self.tower.config
-        # the line through the protruding part: between the tower face (L/2) and the pink block's end
-        line_x = 0.5 * t.length + self.strike_offset + rng.uniform(-0.002, 0.002)
-        tip_below_tool = self.whip.config.reach - 0.5 * self.whip.config.handle_length
-        z = self.strike_tip_z + tip_below_tool
-        start, end = to_world(line_x, -0.25), to_world(line_x, 0.25)
-        away = to_world(line_x + self.retreat, 0.25)
+        slot = self.tower.local_pose(*self.tower.pink_slot)[0]
+        line_x = slot[0] + rng.uniform(-0.002, 0.002)
+        hang = self.whip.tip(self.data) - self.eef_pose()[:3, 3]  # tip relative to the tool, world (at rest)
+        z = self.strike_tip_z - hang[2]
+        start = to_world(line_x, self.sweep_from) - hang[:2]
+        end = to_world(line_x, self.sweep_to) - hang[:2]
         point = lambda p, zz: down_pose(np.array([p[0], p[1], zz]), 0.0)  # noqa: E731
         g = HANDLE_GRIP
-        segs = [Segment(point(start, z + 0.02), g, 40), Segment(point(start, z), g, 10),  # carry beside the tower
+        segs = [Segment(point(start, z + 0.02), g, 20), Segment(point(start, z), g, 6),  # carry to the end face
                 Segment(point(start, z), g, 14),  # let the whip settle
                 Segment(point(end, z), g, self.strike_steps),  # the sweep
-                Segment(point(away, z + self.lift), g, 14),  # up and away from the block's path
-                Segment(point(away, z + self.lift), g, 26)]  # hold: the whip and the block come to rest
+                Segment(point(end, z + self.lift), g, 10),  # up, out of the block's path
+                Segment(point(end, z + self.lift), g, 20)]  # hold: the whip and the block come to rest
         return self.waypoint_script(segs)
