@@ -43,7 +43,6 @@ from softmimicgen.generator import GenerationConfig, Registrar, attempt_seed, ru
 from softmimicgen.source import SourceLibrary  # noqa: E402
 
 STRATEGIES = ("registration_cost", "nearest_object", "random")
-TASK_FILES = {t: f"sim/tasks/{t}.py" for t in ("franka_rope", "franka_towel", "franka_cube_stack", "franka_jenga")}
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -165,19 +164,36 @@ def first_subtask_costs(env, library: SourceLibrary, registrar: Registrar, cfg: 
 # --------------------------------------------------------------------------------------------------------------
 # provenance of the measured code
 # --------------------------------------------------------------------------------------------------------------
-def code_state(task: str) -> dict[str, Any]:
-    """HEAD, and whether the task file / generator differ from it in the working tree (others edit in parallel)."""
+def _git(*args: str) -> str:
+    try:
+        return subprocess.run(["git", *args], capture_output=True, text=True, check=False).stdout.strip()
+    except OSError:
+        return ""
 
-    def git(*args: str) -> str:
-        try:
-            return subprocess.run(["git", *args], capture_output=True, text=True, check=False).stdout.strip()
-        except OSError:
-            return ""
 
-    paths = [TASK_FILES.get(task, ""), "sim/franka_task.py", "softmimicgen/generator.py", "softmimicgen/selection.py"]
-    return {"head": git("rev-parse", "--short", "HEAD"),
-            "task_file_commit": git("log", "-1", "--format=%h", "--", TASK_FILES.get(task, ".")),
-            "dirty": git("status", "--short", "--", *[p for p in paths if p]).splitlines(),
+def code_state() -> dict[str, Any]:
+    """What code this process runs: HEAD, and every loaded repository module whose file differs from HEAD
+    (others edit the shared checkout in parallel; modules are read once, at import, so call this right after the
+    task is built)."""
+    import hashlib
+
+    root = Path(_git("rev-parse", "--show-toplevel") or ".").resolve()
+    head = dict(line.split("\t", 1)[::-1] for line in
+                (ln.split(" ", 2)[2] for ln in _git("ls-tree", "-r", "HEAD", "--", "sim", "softmimicgen").splitlines()))
+    differ = []
+    for module in list(sys.modules.values()):
+        f = getattr(module, "__file__", None)
+        if not f:
+            continue
+        path = Path(f).resolve()
+        if root not in path.parents or ".venv" in path.parts:
+            continue
+        rel = path.relative_to(root).as_posix()
+        data = path.read_bytes()
+        blob = hashlib.sha1(b"blob %d\0" % len(data) + data).hexdigest()
+        if head.get(rel) != blob:
+            differ.append(rel)
+    return {"head": _git("rev-parse", "--short", "HEAD"), "loaded_files_differing_from_head": sorted(differ),
             "time_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()), "load": os.getloadavg()[0]}
 
 
@@ -234,12 +250,13 @@ def run_task(task: str, args: argparse.Namespace, out: Path, results: dict[str, 
     sources = sorted(int(s) for s in args.sources.split(","))
     strategies = args.strategies.split(",")
     source_root = out / f"{task}_{args.source_distribution}_src{sources[-1]}_seed{args.source_seed}"
-    r = results["tasks"].setdefault(task, {"code": code_state(task), "settings": []})
+    r = results["tasks"].setdefault(task, {"settings": []})
+    env = make_task(task, **camera_kwargs(False, 84))
+    r["code"] = code_state()  # the task and generator modules are loaded now, once for the whole process
     if not (source_root / "meta" / "info.json").exists():
         t0 = time.perf_counter()
         r["source_seeds"] = record_sources(task, source_root, sources[-1], args.source_seed, args.source_distribution)
         r["record_s"] = time.perf_counter() - t0
-    env = make_task(task, **camera_kwargs(False, 84))
     full = load_source(source_root, task, env.task_spec)
     base = GenerationConfig(task=task, mode=args.mode, seed=args.seed, cameras=False)
     reg = Registrar(base)
@@ -255,11 +272,11 @@ def run_task(task: str, args: argparse.Namespace, out: Path, results: dict[str, 
             k = None if strategy == "random" else args.k
             cfg = replace(base, selection_strategy=strategy, selection_k=k)
             s = run_setting(env, lib, cfg, args.attempts, first_costs)
-            s["code"] = code_state(task)
+            s["time_utc"], s["load"] = time.strftime("%H:%M", time.gmtime()), os.getloadavg()[0]
             r["settings"].append(s)
             lo, hi = s["wilson95"]
             print(f"{task} N={n} {strategy} k={k}: {s['successes']}/{s['attempts']} [{100 * lo:.0f}-{100 * hi:.0f}%] "
-                  f"{s['failures']} ({s['wall_s']:.0f} s, head {s['code']['head']})", flush=True)
+                  f"{s['failures']} ({s['wall_s']:.0f} s, load {s['load']:.1f})", flush=True)
             (out / "selection_bench.json").write_text(json.dumps(results, indent=1, default=str))
     env.close()
 
