@@ -305,7 +305,33 @@ def format_tables(results: dict[str, Any]) -> str:
             c = s["corr_cost_excess_success"]
             lines.append(f"| {task} | {s['num_sources']} | {s['strategy']} | {ranks} | "
                          f"{'-' if c is None else f'{c:+.2f}'} |")
+    lines += ["", "| task | sources | strategy | relative cost spread of the sources (median, max) | "
+              "mean abs(chosen source - scene) per descriptor |", "|---|---:|---|---|---|"]
+    for task, r in results["tasks"].items():
+        for s in r["settings"]:
+            if s["num_sources"] < 2:
+                continue
+            lines.append(f"| {task} | {s['num_sources']} | {s['strategy']} | {cost_spread(r, s['num_sources'])} | "
+                         f"{choice_match(r, s)} |")
     return "\n".join(lines)
+
+
+def cost_spread(task_result: dict[str, Any], num: int) -> str:
+    """How different the first-subtask costs of the first ``num`` sources are per scene: (max - min) / min."""
+    spread = [(max(c[:num]) - min(c[:num])) / max(min(c[:num]), 1e-300) for c in task_result["first_costs"]]
+    return f"{np.median(spread):.2g}, {np.max(spread):.2g}"
+
+
+def choice_match(task_result: dict[str, Any], setting: dict[str, Any]) -> str:
+    """Mean absolute difference between the scene's descriptors and those of the source chosen first."""
+    src, scenes = task_result["source_descriptors"], task_result["scene_descriptors"]
+    diffs: dict[str, list[float]] = {}
+    for rec in setting["records"]:
+        if not rec["sources"]:
+            continue
+        for key, value in scenes[rec["attempt"]].items():
+            diffs.setdefault(key, []).append(abs(src[rec["sources"][0]][key] - value))
+    return ", ".join(f"{k} {np.mean(v):.3g}" for k, v in diffs.items()) or "-"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -320,7 +346,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--source_seed", type=int, default=0, help="scene seed of the first source demo")
     p.add_argument("--source_distribution", default="source", choices=("source", "target"))
     p.add_argument("--output", default="outputs/bench_selection")
+    p.add_argument("--tables", default=None, help="only print the tables of an existing selection_bench.json")
     args = p.parse_args(argv)
+    if args.tables:
+        print(format_tables(json.loads(Path(args.tables).read_text())))
+        return 0
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
     results: dict[str, Any] = {"settings": vars(args), "tasks": {}}
