@@ -14,6 +14,9 @@ alike; medians of per-step times are reported, and the end-to-end / model-only r
 
     MENAGERIE_ROOT=... HF_HUB_OFFLINE=1 OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/train_profile.py \
         --dataset /tmp/p/gen [--presets bc_rnn_gmm_tiny diffusion_tiny bc_rnn_gmm_lowdim] [--json out.json]
+
+``--compare-update`` times only the fast path end to end, the update before the fused-optimizer change
+(:func:`legacy_update`) against the current one, interleaved, wall-clock and CPU time per step.
 """
 
 from __future__ import annotations
@@ -111,6 +114,55 @@ def profile_preset(preset: str, dataset: Path, rounds: int, steps: int, work: Pa
     }
 
 
+def legacy_update(trainer: Any, batch: dict[str, Any]) -> float:
+    """The fast path's update as it was before the optimizer / clip changes (lerobot's ``update_policy`` body):
+    ``train()`` every step, the norm over ``policy.parameters()`` tensor by tensor, Adam's per-tensor loop."""
+    policy = trainer.policy
+    policy.train()
+    loss, _ = policy.forward(batch)
+    loss.backward()
+    torch.nn.utils.clip_grad_norm_(policy.parameters(), trainer.cfg.optimizer.grad_clip_norm, error_if_nonfinite=False)
+    trainer.optimizer.step()
+    trainer.optimizer.zero_grad()
+    if trainer.scheduler is not None:
+        trainer.scheduler.step()
+    return float(loss.detach())
+
+
+def compare_update(preset: str, dataset: Path, rounds: int, steps: int, work: Path) -> dict[str, Any]:
+    """End-to-end fast-path steps (batch + update) of the old code vs the current one, interleaved in rounds on
+    two trainers with the same seed: wall-clock and process CPU time per step (medians over rounds)."""
+    from softmimicgen.policies.presets import policy_flags
+
+    from softmimicgen.training import lowdim_input_features
+
+    flags = policy_flags(preset, overrides={"input_features": lowdim_input_features(dataset)})
+    cfg = parse_train_config(train_flags(dataset, flags, steps=10**6, seed=0, output_dir=work / preset))
+    old = make_trainer(cfg, fused=False)
+    new = make_trainer(cfg, fused=True)
+    runs = {"old": (old, lambda: legacy_update(old, old.next_batch())),
+            "new": (new, lambda: new.update(new.next_batch()))}
+    wall: dict[str, list[float]] = {k: [] for k in runs}
+    cpu: dict[str, list[float]] = {k: [] for k in runs}
+    for _, fn in runs.values():
+        for _ in range(20):  # warm-up
+            fn()
+    for _ in range(rounds):
+        for name, (_, fn) in runs.items():
+            w0, c0 = time.perf_counter(), time.process_time()
+            for _ in range(steps):
+                fn()
+            wall[name].append((time.perf_counter() - w0) / steps)
+            cpu[name].append((time.process_time() - c0) / steps)
+    out: dict[str, Any] = {"preset": preset, "frames": old.frames.num_frames, "rounds": rounds, "steps": steps,
+                           "fused_optimizer": new.fused_optimizer, "load": os.getloadavg()[0]}
+    for name in runs:
+        out[f"{name}_wall_steps_per_s"] = 1 / statistics.median(wall[name])
+        out[f"{name}_cpu_steps_per_s"] = 1 / statistics.median(cpu[name])
+        out[f"{name}_best_wall_steps_per_s"] = 1 / min(wall[name])
+    return out
+
+
 def markdown(rows: list[dict[str, Any]], dataset: str) -> str:
     lines = [f"Dataset `{dataset}`; medians of wall-clock ms per step (steps/s in brackets); 'CPU-time steps/s' "
              "counts this process's CPU time only (one core's throughput without the other load); load average "
@@ -138,9 +190,19 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=20, help="steps per path per round")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--json", default=None)
+    p.add_argument("--compare-update", action="store_true",
+                   help="only time the fast path's old vs current update (end to end, interleaved)")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     rows = []
+    if args.compare_update:
+        with tempfile.TemporaryDirectory() as tmp:
+            for preset in args.presets:
+                rows.append(compare_update(preset, args.dataset, args.rounds, args.steps, Path(tmp)))
+                print(json.dumps(rows[-1]), flush=True)
+        if args.json:
+            Path(args.json).write_text(json.dumps(rows, indent=2))
+        return
     with tempfile.TemporaryDirectory() as tmp:
         for preset in args.presets:
             steps = args.steps if "lowdim" not in preset else max(2, args.steps // 4)

@@ -6,8 +6,11 @@ Example::
         --source outputs/franka_rope_source --generated outputs/franka_rope_generated \
         --profile cpu --output outputs/table1/franka_rope
 
-Every (data, policy) cell is ``recipes/train_eval.py``'s protocol (seeds, all checkpoints on D'). Writes
-``table1.json`` and ``table1.md`` (max over seeds as in the paper, and mean ± std) in ``--output``.
+Every (data, policy) cell is ``recipes/train_eval.py``'s protocol (seeds, all checkpoints on the same D' seeds).
+Writes ``table1.json`` (every run's results: every (seed, step, rollout)) and ``table1.md`` (each seed's best
+checkpoint with a 95% Wilson interval, the max over seeds as in the paper's caption, mean ± std) in ``--output``,
+and a bar chart to ``--plot`` (default ``<output>/table1.png``). ``--source-episodes`` evaluates the source-only
+runs on fewer rollouts (they fail, and failed franka rollouts run to the step limit: the expensive ones).
 """
 
 from __future__ import annotations
@@ -24,7 +27,13 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from train_eval import add_common_args, spec_kwargs  # noqa: E402
 
-from softmimicgen.training import make_specs, markdown_table, run_seeds, train_command  # noqa: E402
+from softmimicgen.training import (  # noqa: E402
+    make_specs,
+    markdown_table_ci,
+    plot_seed_bars,
+    run_seeds,
+    train_command,
+)
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -33,28 +42,37 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--source", required=True, help="source-demo LeRobotDataset root")
     p.add_argument("--generated", default=None, help="generated LeRobotDataset root (omit: source-only)")
     p.add_argument("--policies", nargs="+", default=["bc_rnn_gmm", "diffusion"])
+    p.add_argument("--source-episodes", type=int, default=None,
+                   help="rollouts per checkpoint for the source-only runs (default: --n-episodes)")
     p.add_argument("--output", required=True)
+    p.add_argument("--plot", default=None, help="bar chart PNG (default <output>/table1.png)")
     add_common_args(p)
     args = p.parse_args(argv)
     data = {"source": args.source, **({"generated": args.generated} if args.generated else {})}
     out = Path(args.output)
-    summaries, results = {}, {}
+    results = {}
     for data_name, root in data.items():
         for policy in args.policies:
             name = f"{args.task} / {data_name} / {policy}"
-            train_spec, eval_spec = make_specs(root, args.task, policy, args.profile, **spec_kwargs(args))
+            kwargs = spec_kwargs(args)
+            if data_name == "source" and args.source_episodes:
+                kwargs["n_episodes"] = args.source_episodes
+            train_spec, eval_spec = make_specs(root, args.task, policy, args.profile, **kwargs)
             if args.dry_run:
                 print(" ".join(train_command(train_spec, args.seeds[0], out / data_name / policy / "seed0")))
                 continue
-            res = run_seeds(name, train_spec, eval_spec, out / data_name / policy, seeds=args.seeds)
-            summaries[name], results[name] = res["summary"], res
-    if not args.dry_run:
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "table1.json").write_text(json.dumps({"summaries": summaries, "profile": args.profile}, indent=2))
-        md = markdown_table(summaries, title=f"Table 1 ({args.task}, profile {args.profile}, seeds {args.seeds})")
-        (out / "table1.md").write_text(md)
-        print(md)
-    return summaries
+            results[name] = run_seeds(name, train_spec, eval_spec, out / data_name / policy, seeds=args.seeds)
+    if args.dry_run:
+        return {}
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "table1.json").write_text(json.dumps({"results": results, "profile": args.profile,
+                                                 "argv": sys.argv[1:] if argv is None else argv}, indent=2))
+    title = f"Table 1 ({args.task}, profile {args.profile}, seeds {args.seeds})"
+    md = markdown_table_ci(results, title=title)
+    (out / "table1.md").write_text(md)
+    plot_seed_bars(results, args.plot or out / "table1.png", title=title)
+    print(md)
+    return {name: res["summary"] for name, res in results.items()}
 
 
 if __name__ == "__main__":

@@ -41,13 +41,31 @@ def add_common_args(p: argparse.ArgumentParser) -> None:
                    "lerobot: lerobot-train")
     p.add_argument("--eval-workers", type=int, default=1,
                    help="parallel rollout processes per evaluation (the result does not depend on it)")
+    p.add_argument("--set", dest="policy_set", action="append", default=[], metavar="KEY=JSON",
+                   help="policy config override for training, e.g. --set optimizer_lr_schedule='\"cosine\"' "
+                   "(repeatable; values are JSON, bare words are strings)")
     p.add_argument("--dry-run", action="store_true")
+
+
+def parse_overrides(items: list[str]) -> dict:
+    """``["a=1", "b=cosine"]`` -> ``{"a": 1, "b": "cosine"}`` (JSON values; anything else is a string)."""
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise SystemExit(f"--set wants KEY=VALUE, got {item!r}")
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value
+    return out
 
 
 def spec_kwargs(args: argparse.Namespace) -> dict:
     return {"steps": args.steps, "eval_freq": args.eval_freq, "n_episodes": args.n_episodes,
             "eval_seed": args.eval_seed, "batch_size": args.batch_size, "device": args.device,
-            "task_kwargs": args.task_kwargs, "engine": args.engine, "eval_batch_size": args.eval_workers}
+            "task_kwargs": args.task_kwargs, "engine": args.engine, "eval_batch_size": args.eval_workers,
+            "policy_overrides": parse_overrides(args.policy_set)}
 
 
 def main(argv: list[str] | None = None) -> dict | None:

@@ -244,6 +244,10 @@ class Trainer:
     losses: list[float] = field(default_factory=list)
     data_s: list[float] = field(default_factory=list)
     update_s: list[float] = field(default_factory=list)
+    #: whether the optimizer runs torch's fused Adam / AdamW kernel (see :func:`fuse_optimizer`)
+    fused_optimizer: bool = False
+    _params: list[Tensor] | None = field(default=None, repr=False)
+    _foreach_clip: bool = field(default=False, repr=False)
 
     def next_batch(self) -> dict[str, Any]:
         """The next training batch, normalised (what lerobot-train feeds ``update_policy``)."""
@@ -253,14 +257,22 @@ class Trainer:
         return batch
 
     def update(self, batch: dict[str, Any]) -> float:
-        """One optimizer step, as lerobot's ``update_policy`` (single process, no autocast on CPU)."""
+        """One optimizer step, as lerobot's ``update_policy`` (single process, no autocast on CPU).
+
+        The same operations in the same order; cheaper where the result is the same: ``train()`` only when the
+        policy is not in training mode already, and the gradient norm over a cached parameter list with the
+        multi-tensor kernels when the device has them (``clip_grad_norm_(foreach=...)``)."""
         policy = self.policy
-        policy.train()
+        if not policy.training:
+            policy.train()
         loss, _ = policy.forward(batch)
         loss.backward()
         clip = self.cfg.optimizer.grad_clip_norm
-        torch.nn.utils.clip_grad_norm_(policy.parameters(), clip if clip > 0 else float("inf"),
-                                       error_if_nonfinite=False)
+        if self._params is None:
+            self._params = [p for p in policy.parameters() if p.requires_grad]
+            self._foreach_clip = _foreach_supported(self._params)
+        torch.nn.utils.clip_grad_norm_(self._params, clip if clip > 0 else float("inf"), error_if_nonfinite=False,
+                                       foreach=self._foreach_clip or None)
         self.optimizer.step()
         self.optimizer.zero_grad()
         if self.scheduler is not None:
@@ -293,9 +305,36 @@ class Trainer:
         return ckpt / "pretrained_model"
 
 
-def make_trainer(cfg: Any, *, normalize: str = "once") -> Trainer:
+def _foreach_supported(params: Sequence[Tensor]) -> bool:
+    """Whether torch's multi-tensor (``_foreach_*``) kernels take these tensors (one device type, float)."""
+    try:
+        from torch.utils._foreach_utils import _device_has_foreach_support
+    except ImportError:  # pragma: no cover - older torch
+        return False
+    return bool(params) and all(_device_has_foreach_support(p.device) and p.is_floating_point() for p in params)
+
+
+def fuse_optimizer(optimizer: Any) -> bool:
+    """Switch a ``torch.optim.Adam`` / ``AdamW`` built by lerobot's preset to torch's fused kernel (one kernel over
+    all parameters instead of a Python loop over them: the tiny BC-RNN-GMM has 14 parameter tensors). The update
+    rule and hyper-parameters are unchanged (results agree to float rounding). Returns whether it switched."""
+    if type(optimizer) not in (torch.optim.Adam, torch.optim.AdamW):
+        return False
+    params = [p for g in optimizer.param_groups for p in g["params"]]
+    if not params or any(p.device.type not in ("cpu", "cuda") or p.dtype not in (torch.float32, torch.float64)
+                         for p in params):
+        return False
+    if any(g.get("differentiable") or g.get("capturable") for g in optimizer.param_groups):
+        return False
+    for g in optimizer.param_groups:
+        g["fused"], g["foreach"] = True, False
+    return True
+
+
+def make_trainer(cfg: Any, *, normalize: str = "once", fused: bool = True) -> Trainer:
     """Dataset, policy, processors, optimizer and scheduler from lerobot's factories, in lerobot-train's order
-    (so the same seed gives the same initial weights), and the in-memory frames."""
+    (so the same seed gives the same initial weights), and the in-memory frames. ``fused``: run Adam / AdamW with
+    torch's fused kernel (:func:`fuse_optimizer`; lerobot-train uses the per-tensor loop)."""
     from lerobot.datasets import EpisodeAwareSampler
     from lerobot.datasets.factory import make_train_eval_datasets
     from lerobot.optim.factory import make_optimizer_and_scheduler
@@ -310,10 +349,12 @@ def make_trainer(cfg: Any, *, normalize: str = "once") -> Trainer:
     policy = make_policy(cfg=cfg.policy, ds_meta=dataset.meta, rename_map=cfg.rename_map)
     preprocessor, postprocessor = make_pre_post_processors(policy_cfg=cfg.policy, dataset_stats=dataset.meta.stats)
     optimizer, scheduler = make_optimizer_and_scheduler(cfg, policy)
+    fused_optimizer = fuse_optimizer(optimizer) if fused else False
     keys = [k for k in (*policy.config.input_features, *policy.config.output_features) if k in dataset.meta.features]
     frames = InMemoryFrames(dataset, keys)
     if normalize == "once":
-        frames.normalize_(preprocessor, keys)
+        with torch.no_grad():
+            frames.normalize_(preprocessor, keys)
     sampler = EpisodeAwareSampler(
         dataset.meta.episodes["dataset_from_index"], dataset.meta.episodes["dataset_to_index"],
         episode_indices_to_use=dataset.episodes, drop_n_last_frames=getattr(cfg.policy, "drop_n_last_frames", 0),
@@ -322,16 +363,17 @@ def make_trainer(cfg: Any, *, normalize: str = "once") -> Trainer:
     )
     order = LerobotOrder(sampler, cfg.batch_size)
     policy.train()
-    return Trainer(cfg, dataset, policy, preprocessor, postprocessor, optimizer, scheduler, frames, order, normalize)
+    return Trainer(cfg, dataset, policy, preprocessor, postprocessor, optimizer, scheduler, frames, order, normalize,
+                   fused_optimizer=fused_optimizer)
 
 
-def fast_train(cfg: Any, *, normalize: str = "once", log_every: int = 0) -> Trainer:
+def fast_train(cfg: Any, *, normalize: str = "once", log_every: int = 0, fused: bool = True) -> Trainer:
     """Train ``cfg.steps`` steps, checkpoint every ``cfg.save_freq`` steps and at the end; returns the Trainer
     (losses and per-step timings in ``losses`` / ``data_s`` / ``update_s``)."""
     from lerobot.common.train_utils import should_save_checkpoint
 
     out = Path(cfg.output_dir)
-    trainer = make_trainer(cfg, normalize=normalize)
+    trainer = make_trainer(cfg, normalize=normalize, fused=fused)
     t0 = time.perf_counter()
     while trainer.step < cfg.steps:
         loss = trainer.train_step()
@@ -348,6 +390,7 @@ def fast_train(cfg: Any, *, normalize: str = "once", log_every: int = 0) -> Trai
         "median_data_ms": 1e3 * statistics.median(trainer.data_s) if trainer.data_s else None,
         "median_update_ms": 1e3 * statistics.median(trainer.update_s) if trainer.update_s else None,
         "final_loss": trainer.losses[-1] if trainer.losses else None, "normalize": normalize,
+        "fused_optimizer": trainer.fused_optimizer,
     }
     out.mkdir(parents=True, exist_ok=True)
     (out / "fast_train.json").write_text(json.dumps({**summary, "losses": trainer.losses}))

@@ -381,6 +381,71 @@ def markdown_table(rows: dict[str, dict[str, Any]], title: str = "") -> str:
     return "\n".join(lines) + "\n"
 
 
+def best_checkpoint_counts(results: dict[str, Any]) -> dict[int, dict[str, Any]]:
+    """Per training seed, its best checkpoint (as :func:`best_per_seed`) with the rollout counts behind it:
+    ``{seed: {"step", "success", "wins", "trials", "ci95": (lo, hi)}}`` (Wilson score interval, fractions)."""
+    from softmimicgen.card import wilson_interval
+
+    records = [EvalRecord(e["seed"], e["step"], e["success_rate"]) for e in results["episodes"]]
+    best = best_per_seed(records)
+    out: dict[int, dict[str, Any]] = {}
+    for seed, rec in sorted(best.items()):
+        ep = next(e for e in results["episodes"] if e["seed"] == seed and e["step"] == rec.step)
+        wins, trials = int(sum(bool(x) for x in ep["successes"])), len(ep["successes"])
+        out[seed] = {"step": rec.step, "success": rec.success, "wins": wins, "trials": trials,
+                     "ci95": wilson_interval(wins, trials)}
+    return out
+
+
+def markdown_table_ci(results: dict[str, dict[str, Any]], title: str = "") -> str:
+    """Markdown table of :func:`run_seeds` results with every seed's best checkpoint as ``pct [lo, hi] @step``
+    (95% Wilson interval over its rollouts), the max over seeds (paper) and mean ± std (population, ddof=0)."""
+    lines = [f"### {title}", ""] if title else []
+    lines += ["| run | rollouts / checkpoint | success per seed, best checkpoint [95% CI] | max over seeds (paper) "
+              "| mean ± std over seeds |", "|---|---|---|---|---|"]
+    for name, res in results.items():
+        per = best_checkpoint_counts(res)
+        cells = ", ".join(f"s{seed}: {100 * v['success']:.0f} [{100 * v['ci95'][0]:.0f}, {100 * v['ci95'][1]:.0f}]"
+                          f" @{v['step']}" for seed, v in per.items())
+        vals = np.array([v["success"] for v in per.values()]) if per else np.array([math.nan])
+        trials = sorted({v["trials"] for v in per.values()})
+        lines.append(f"| {name} | {', '.join(map(str, trials))} | {cells} | {100 * vals.max():.1f} | "
+                     f"{100 * vals.mean():.1f} ± {100 * vals.std():.1f} |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_seed_bars(results: dict[str, dict[str, Any]], path: str | Path, title: str = "") -> Path:
+    """Bar chart of :func:`run_seeds` results: mean over seeds (bar, ± std), every seed's best checkpoint (dots
+    with 95% Wilson intervals) and the max over seeds (the paper's number, a dash). Writes a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(results)
+    fig, ax = plt.subplots(figsize=(max(4.0, 1.4 * len(names) + 1.5), 4))
+    for i, name in enumerate(names):
+        per = best_checkpoint_counts(results[name])
+        vals = np.array([100 * v["success"] for v in per.values()])
+        ax.bar(i, vals.mean(), yerr=vals.std(), color="C0" if "source" not in name else "C7", alpha=0.6,
+               capsize=4)
+        offsets = np.linspace(-0.2, 0.2, max(1, len(vals)))
+        for off, v in zip(offsets, per.values(), strict=True):
+            lo, hi = 100 * v["ci95"][0], 100 * v["ci95"][1]
+            ax.errorbar(i + off, 100 * v["success"], yerr=[[100 * v["success"] - lo], [hi - 100 * v["success"]]],
+                        fmt="o", color="k", ms=3, lw=0.8, capsize=2)
+        ax.plot([i - 0.35, i + 0.35], [vals.max()] * 2, color="C3", lw=2)
+    ax.set_xticks(range(len(names)), [n.replace(" / ", "\n") for n in names], fontsize=7)
+    ax.set_ylabel("success (%)")
+    ax.set_ylim(0, 102)
+    ax.set_title(title + "\nbar: mean ± std over seeds, dots: seeds [95% CI], red: max", fontsize=8)
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)
+
+
 def plot_success(curves: dict[str, Sequence[EvalRecord]], path: str | Path, title: str = "") -> Path:
     """Success (%) vs training step, one line per (run, seed). Writes a PNG."""
     import matplotlib
@@ -511,11 +576,13 @@ def make_specs(
     task_kwargs: dict[str, Any] | None = None,
     engine: str | None = None,
     eval_batch_size: int = 1,
+    policy_overrides: dict[str, Any] | None = None,
 ) -> tuple[TrainSpec, EvalSpec]:
     """Train/eval specs for ``policy`` (``bc_rnn_gmm`` | ``diffusion``) under a profile; None = the preset's value.
     ``task_kwargs`` go to the task constructor at evaluation (e.g. ``{"cameras": []}`` to skip rendering).
     ``engine``: ``fast`` | ``lerobot`` (default: fast for the low-dim profiles). ``eval_batch_size``: parallel
-    rollout workers (results do not depend on it)."""
+    rollout workers (results do not depend on it). ``policy_overrides``: policy config fields replacing the
+    preset's for training (e.g. ``{"optimizer_lr_schedule": "cosine"}``)."""
     from softmimicgen.policies.presets import load_preset, policy_flags
 
     prof = PROFILES[profile]
@@ -527,6 +594,7 @@ def make_specs(
         overrides["input_features"] = lowdim_input_features(dataset_root)
     else:
         overrides["input_features"] = image_input_features(dataset_root)
+    overrides.update(policy_overrides or {})
     flags = policy_flags(preset_name, device=device, overrides=overrides)
     train_spec = TrainSpec(
         dataset_root=str(dataset_root),

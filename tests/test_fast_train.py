@@ -149,3 +149,44 @@ def test_softmimicgen_train_cli(toy_data, tmp_path, capsys):
                                                                          "observation.environment_state"}
     assert main(argv) == 2  # the output exists and --overwrite was not given
     assert main([*argv, "--overwrite", "--preset=bc_rnn_gmm_tiny"]) == 2  # preset of another policy type
+
+
+def test_fused_optimizer_follows_the_per_tensor_adam(toy_data, tmp_path):
+    """Fused Adam (the fast path's default) and lerobot's per-tensor Adam: same losses and weights after 6 steps."""
+    cfg = parse_train_config(_flags(toy_data, "bc_rnn_gmm_tiny", tmp_path / "o"))
+    fused, plain = make_trainer(cfg, fused=True), make_trainer(cfg, fused=False)
+    assert fused.fused_optimizer and not plain.fused_optimizer
+    assert all(g["fused"] for g in fused.optimizer.param_groups)
+    assert not any(g["fused"] for g in plain.optimizer.param_groups)
+    for _ in range(6):
+        torch.manual_seed(1)
+        a = fused.train_step()
+        torch.manual_seed(1)
+        b = plain.train_step()
+        assert a == pytest.approx(b, rel=1e-4, abs=1e-4)
+    for (name, p), q in zip(fused.policy.named_parameters(), plain.policy.parameters(), strict=True):
+        torch.testing.assert_close(p, q, rtol=1e-4, atol=1e-5, msg=name)
+    start = make_trainer(cfg, fused=False).policy
+    moved = any(not torch.equal(p, q) for p, q in zip(start.parameters(), fused.policy.parameters(), strict=True))
+    assert moved  # the optimizer did step
+
+
+@pytest.mark.parametrize("schedule", ["constant", "cosine"])
+def test_bc_rnn_gmm_lr_schedule(toy_data, tmp_path, schedule):
+    """``optimizer_lr_schedule=cosine``: lerobot's cosine annealing over the run's steps (lr 0 at the end);
+    ``constant``: no scheduler (robomimic)."""
+    steps = 8
+    cfg = parse_train_config(_flags(toy_data, "bc_rnn_gmm_tiny", tmp_path / "o", steps=steps,
+                                    optimizer_lr_schedule=schedule))
+    trainer = make_trainer(cfg)
+    lrs = []
+    for _ in range(steps):
+        lrs.append(trainer.optimizer.param_groups[0]["lr"])
+        trainer.train_step()
+    peak = cfg.policy.optimizer_lr
+    if schedule == "constant":
+        assert trainer.scheduler is None and lrs == [peak] * steps
+    else:
+        assert trainer.scheduler is not None
+        assert lrs[0] == pytest.approx(peak) and all(a > b for a, b in zip(lrs, lrs[1:], strict=False))
+        assert trainer.optimizer.param_groups[0]["lr"] == pytest.approx(0.0, abs=1e-12)

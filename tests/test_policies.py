@@ -201,6 +201,25 @@ def test_summary_over_seeds_known_table():
     assert math.isnan(summarize([])["max"])
 
 
+def test_best_checkpoint_counts_and_interval_table(tmp_path):
+    from softmimicgen.training import best_checkpoint_counts, markdown_table_ci, plot_seed_bars
+
+    def ep(seed: int, step: int, wins: int, n: int = 10) -> dict:
+        return {"seed": seed, "step": step, "success_rate": wins / n, "successes": [True] * wins + [False] * (n - wins)}
+
+    results = {"gen": {"episodes": [ep(0, 5, 6), ep(0, 10, 9), ep(1, 5, 4), ep(1, 10, 4)]},
+               "src": {"episodes": [ep(0, 10, 0), ep(1, 10, 1)]}}
+    per = best_checkpoint_counts(results["gen"])
+    assert {s: (v["step"], v["wins"], v["trials"]) for s, v in per.items()} == {0: (10, 9, 10), 1: (5, 4, 10)}
+    lo, hi = per[0]["ci95"]
+    assert lo == pytest.approx(0.5958, abs=1e-3) and hi == pytest.approx(0.9821, abs=1e-3)  # Wilson, 9/10
+    md = markdown_table_ci(results)
+    assert "| gen | 10 | s0: 90 [60, 98] @10, s1: 40 [17, 69] @5 | 90.0 | 65.0 ± 25.0 |" in md
+    assert "| src | 10 | s0: 0 [0, 28] @10, s1: 10 [2, 40] @10 | 10.0 | 5.0 ± 5.0 |" in md
+    png = plot_seed_bars(results, tmp_path / "bars.png")
+    assert png.stat().st_size > 1000
+
+
 # --- end to end with the real CLIs --------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def toy_dataset(tmp_path_factory):

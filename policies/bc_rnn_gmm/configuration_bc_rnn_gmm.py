@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 from lerobot.configs import NormalizationMode, PreTrainedConfig
 from lerobot.optim import AdamConfig
-from lerobot.optim.schedulers import LRSchedulerConfig
+from lerobot.optim.schedulers import CosineAnnealingWithWarmupSchedulerConfig, LRSchedulerConfig
 
 
 @PreTrainedConfig.register_subclass("bc_rnn_gmm")
@@ -45,6 +45,9 @@ class BCRNNGMMConfig(PreTrainedConfig):
         crop_shape: (H, W) random crop during training, centre crop at inference; None = no crop.
         use_group_norm: replace the backbone's BatchNorm by GroupNorm (16 channels per group).
         optimizer_*: Adam settings; ``optimizer_grad_clip_norm`` clips the global gradient norm.
+        optimizer_lr_schedule: ``"constant"`` (robomimic) or ``"cosine"``: linear warm-up over
+            ``optimizer_warmup_steps`` steps, then cosine annealing to 0 at the run's last step (lerobot's
+            ``cosine_annealing_with_warmup`` scheduler; it spans whatever ``--steps`` the run has).
     """
 
     # Input / output structure
@@ -88,6 +91,8 @@ class BCRNNGMMConfig(PreTrainedConfig):
     optimizer_lr: float = 1e-4
     optimizer_weight_decay: float = 0.0
     optimizer_grad_clip_norm: float = 10.0
+    optimizer_lr_schedule: str = "constant"
+    optimizer_warmup_steps: int = 0
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -95,6 +100,10 @@ class BCRNNGMMConfig(PreTrainedConfig):
             raise ValueError(f"gmm_eval_mode must be 'sample' or 'mode', got {self.gmm_eval_mode!r}")
         if self.eval_noise not in ("per_episode", "global"):
             raise ValueError(f"eval_noise must be 'per_episode' or 'global', got {self.eval_noise!r}")
+        if self.optimizer_lr_schedule not in ("constant", "cosine"):
+            raise ValueError(f"optimizer_lr_schedule must be constant or cosine, not {self.optimizer_lr_schedule!r}")
+        if self.optimizer_warmup_steps < 0:
+            raise ValueError("optimizer_warmup_steps must be >= 0")
         if self.seq_length < 1 or self.rnn_horizon < 1 or self.gmm_num_modes < 1:
             raise ValueError("seq_length, rnn_horizon and gmm_num_modes must be >= 1")
         if self.gmm_min_std <= 0:
@@ -110,6 +119,8 @@ class BCRNNGMMConfig(PreTrainedConfig):
         )
 
     def get_scheduler_preset(self) -> LRSchedulerConfig | None:
+        if self.optimizer_lr_schedule == "cosine":
+            return CosineAnnealingWithWarmupSchedulerConfig(num_warmup_steps=self.optimizer_warmup_steps)
         return None  # robomimic: constant learning rate
 
     def validate_features(self) -> None:
