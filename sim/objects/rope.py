@@ -86,7 +86,10 @@ class Rope(FlexObject):
         self._twist_dadr = np.array([model.jnt_dofadr[j] for j in twist], dtype=int)
 
     # --- runtime ----------------------------------------------------------------------------------------------------
-
+    def vertex_speeds(self, data: mujoco.MjData) -> np.ndarray:
+        """Speed of every vertex (N,), m/s (world frame, from the slide joints' velocities)."""
+        v = np.stack([data.qvel[self._vadr_dof + k] for k in range(3)], axis=1)
+        return np.linalg.norm(v, axis=1)
 
     def set_vertices(self, data: mujoco.MjData, positions: np.ndarray) -> None:
         """Place the vertices at ``positions`` (N,3, world metres), at rest (zero velocity, zero twist)."""

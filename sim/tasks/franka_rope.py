@@ -13,14 +13,36 @@ Distributions:
   ``variant="paper"`` is the paper's comparison exactly: the fixed half placed as in D (source noise only), the
   grasped half bent into a random arc of ``bend_deg`` (30-90 deg).
 
-Success (checked at the final step): the two ends within ``end_distance`` (5 cm) of each other, every vertex on the
-table (z < 2.5 cm), the rope released and the tool at least 3 cm above the rope.
+Success (checked at the final step, in this order; the first failed check is the ``failure_reason``):
+
+* ``ends_apart``: the two ends within ``end_distance`` (5 cm) of each other horizontally and 2 cm vertically;
+* ``rope_off_table``: the rope lies on the table: every vertex centre at most ``table_tolerance`` (5 mm) above its
+  resting height (the rope radius, 8 mm), inside the table top, and every vertex slower than ``rest_speed``
+  (5 cm/s). At the end of the scripted demos (D, 20 seeds, both grasp modes) the highest vertex is 0.1 mm below
+  the radius and the fastest moves at 5 mm/s; the rope has no self-collision, so it never rests on itself;
+* ``still_grasped``: released (attach: no vertex tied to the hand; pinch: not both fingers touching the rope with the
+  gripper closed);
+* ``stuck_to_finger``: no vertex still at a finger: the gap between every vertex's surface (centre minus the rope
+  radius) and the nearest finger pad box is at least ``finger_clearance`` (1 cm; ~10 cm at the end of the scripted
+  demos, after the retreat);
+* ``gripper_not_away``: the tool at least 3 cm above the highest vertex.
+
+Grasp modes: ``"attach"`` (default) ties end vertex 0 to the hand on close (the robot never touches the rope);
+``"pinch"`` is a physical friction grasp of inner vertex 1 (the end vertex always slipped out). Pinch contact
+settings: rope ``condim=4`` (torsional friction keeps the pinched rod from rolling out of the pads), sliding
+friction 1.0 on rope and pads, zero contact margin and gap, the rope's contact ``solref`` 0.004 s and the Menagerie
+pads' 0.02 s (MuJoCo mixes them per contact), gripper servo kp 1000 N/m (``robots/panda.py``). Measured while the
+gripper is closed on the scripted demo (``tests/test_tasks_rope_cube.py`` checks the bounds): 4-30 pad-rope
+contacts (median ~20; MuJoCo makes a few per pad box and rope capsule pair, far below any cap), the deepest
+penetrates ~1.4 mm of the 8 mm radius and no vertex centre comes closer than ~6.9 mm to a pad's surface (no
+tunnelling); the grasped vertex moves < 6 mm in the tool frame from closing to release (no slip out).
 """
 
 from __future__ import annotations
 
 import dataclasses
 
+import mujoco
 import numpy as np
 
 from ..controllers.waypoints import Segment, down_pose
@@ -50,13 +72,19 @@ class FrankaRopeTask(FrankaTaskEnv):
 
     def __init__(self, variant: str = "bend_free_half", end_distance: float = 0.05,
                  rope: RopeConfig | None = None, target_translation: float = 0.05, target_yaw_deg: float = 20.0,
-                 bend_deg: tuple[float, float] = (30.0, 90.0), **kwargs) -> None:
+                 bend_deg: tuple[float, float] = (30.0, 90.0), table_tolerance: float = 0.005,
+                 rest_speed: float = 0.05, finger_clearance: float = 0.01, **kwargs) -> None:
         """Args: ``variant`` (see module doc); ``end_distance`` success threshold, metres; ``rope`` parameters;
         D' ranges: ``target_translation`` (+- metres on the centre), ``target_yaw_deg`` (+- degrees), ``bend_deg``
-        (total turn of a bent half, degrees, random sign); other kwargs go to :class:`FrankaTaskEnv`."""
+        (total turn of a bent half, degrees, random sign); success thresholds (module doc): ``table_tolerance``
+        (metres above the resting height), ``rest_speed`` (m/s), ``finger_clearance`` (metres, vertex surface to
+        pad); other kwargs go to :class:`FrankaTaskEnv`."""
         if variant not in VARIANTS:
             raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
         self.variant = variant
+        self.table_tolerance = table_tolerance
+        self.rest_speed = rest_speed
+        self.finger_clearance = finger_clearance
         self.target_translation = target_translation
         self.target_yaw = np.deg2rad(target_yaw_deg)
         self.bend_range = tuple(np.deg2rad(bend_deg))
@@ -67,6 +95,15 @@ class FrankaRopeTask(FrankaTaskEnv):
         n = self.rope.num_vertices
         #: nodes flattened into observation.environment_state: every other vertex, both ends included
         self.env_node_indices = np.arange(0, n, 2) if n % 2 else np.r_[np.arange(0, n, 2), n - 1]
+        m = self.model
+        fingers = set(self.eefs[self.arms[0]].finger_bodies.tolist())
+        #: the finger pad boxes (collision boxes of the finger bodies), for the stuck-to-finger check
+        self.pad_geoms = np.array([g for g in range(m.ngeom) if m.geom_bodyid[g] in fingers and m.geom_contype[g]
+                                   and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX], dtype=int)
+        top = m.geom(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "table_top"))
+        #: table top extent in the world (x_min, x_max, y_min, y_max), metres
+        self.table_bounds = np.r_[top.pos[0] - top.size[0], top.pos[0] + top.size[0], top.pos[1] - top.size[1],
+                                  top.pos[1] + top.size[1]]
 
     def build_objects(self) -> list:
         config = self._rope_config
@@ -123,14 +160,32 @@ class FrankaRopeTask(FrankaTaskEnv):
     def is_success(self) -> bool:
         return self.failure_reason() is None
 
+    def pad_clearance(self) -> float:
+        """Smallest gap between a rope vertex's surface and a finger pad box (metres; negative = overlap)."""
+        nodes = self.rope.nodes(self.data)
+        gaps = [_box_distance(nodes, self.data.geom_xpos[g], self.data.geom_xmat[g].reshape(3, 3),
+                              self.model.geom_size[g]).min() for g in self.pad_geoms]
+        return float(min(gaps)) - self.rope.config.radius
+
+    def on_table(self) -> bool:
+        """Every vertex rests on the table top: within ``table_tolerance`` above the resting height (the radius),
+        inside the table top, slower than ``rest_speed``."""
+        nodes = self.rope.nodes(self.data)
+        x0, x1, y0, y1 = self.table_bounds
+        inside = np.all((nodes[:, 0] > x0) & (nodes[:, 0] < x1) & (nodes[:, 1] > y0) & (nodes[:, 1] < y1))
+        low = nodes[:, 2].max() <= self.rope.config.radius + self.table_tolerance
+        return bool(inside and low and self.rope.vertex_speeds(self.data).max() < self.rest_speed)
+
     def failure_reason(self) -> str | None:
         nodes = self.rope.nodes(self.data)
         if np.linalg.norm(nodes[0, :2] - nodes[-1, :2]) >= self.end_distance or abs(nodes[0, 2] - nodes[-1, 2]) > 0.02:
             return "ends_apart"
-        if nodes[:, 2].max() > 0.025:
+        if not self.on_table():
             return "rope_off_table"
         if self._grasped():
             return "still_grasped"
+        if self.pad_clearance() < self.finger_clearance:
+            return "stuck_to_finger"
         if self.eef_pose()[2, 3] < nodes[:, 2].max() + 0.03:
             return "gripper_not_away"
         return None
@@ -139,6 +194,8 @@ class FrankaRopeTask(FrankaTaskEnv):
         meta = super().metadata()
         c = self.rope.config
         meta.update({"variant": self.variant, "end_distance": self.end_distance,
+                     "table_tolerance": self.table_tolerance, "rest_speed": self.rest_speed,
+                     "finger_clearance": self.finger_clearance,
                      "target_translation": self.target_translation,
                      "target_yaw_deg": float(np.rad2deg(self.target_yaw)),
                      "bend_deg": [float(v) for v in np.rad2deg(self.bend_range)],
@@ -186,3 +243,11 @@ class FrankaRopeTask(FrankaTaskEnv):
         segs += [Segment(point(final, z_grasp + 0.006), 1.0, 10), Segment(point(final, z_grasp + 0.006), 0.0, 6),
                  Segment(point(final, 0.12), 0.0, 14), Segment(point(final, 0.12), 0.0, 10)]
         return self.waypoint_script(segs)
+
+
+def _box_distance(points: np.ndarray, pos: np.ndarray, rot: np.ndarray, half: np.ndarray) -> np.ndarray:
+    """Distance (M,) from points (M,3) to a box (centre ``pos``, rotation ``rot`` box -> world, half sizes
+    ``half``), metres; negative inside (minus the depth to the nearest face). World frame."""
+    local = (np.asarray(points) - pos) @ rot
+    out = np.abs(local) - half
+    return np.linalg.norm(np.maximum(out, 0.0), axis=1) + np.minimum(out.max(axis=1), 0.0)
