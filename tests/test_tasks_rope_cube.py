@@ -5,6 +5,7 @@ Skipped as a whole when the Franka model cannot be found (set MENAGERIE_ROOT to 
 
 from __future__ import annotations
 
+import mujoco
 import numpy as np
 import pytest
 from softmimicgen.sim.robots.panda import panda_available  # noqa: E402
@@ -110,11 +111,81 @@ def test_cube_nodes_are_body_points():
     assert [s.object_ref for s in env.task_spec.subtasks("arm")] == ["cube_a", "cube_b"]
 
 
-def test_rope_with_pinch_grasp():
+def _pad_rope_contacts(env) -> tuple[list[int], float]:
+    """Per finger: contacts between its pad boxes and the rope; the deepest penetration among them (metres, >= 0)."""
+    m, d = env.model, env.data
+    fingers = env.eefs["arm"].finger_bodies.tolist()
+    counts, depth = [0] * len(fingers), 0.0
+    for i in range(d.ncon):
+        c = d.contact[i]
+        for k in (0, 1):
+            if c.geom[k] in env.pad_geoms and c.flex[1 - k] == env.rope.flex_id:
+                counts[fingers.index(m.geom_bodyid[c.geom[k]])] += 1
+                depth = max(depth, -c.dist)
+    return counts, depth
+
+
+def test_rope_with_pinch_grasp_contact_quality():
+    """The pads hold the rope with many contacts, shallow penetration, no vertex inside a pad and no slip."""
+    from softmimicgen.sim.tasks.franka_rope import _box_distance
+
     env = _env("franka_rope", grasp_mode="pinch")
-    ok, signals = _run_demo(env, 1)
+    env.reset(1, "source")
+    demo = env.make_demonstrator(1)
+    counts, depth, centre_gap, local = [], 0.0, np.inf, []
+    while (action := demo(env)) is not None:
+        env.step(action)
+        c, dep = _pad_rope_contacts(env)
+        nodes = env.rope.nodes(env.data)
+        for g in env.pad_geoms:
+            dist = _box_distance(nodes, env.data.geom_xpos[g], env.data.geom_xmat[g].reshape(3, 3),
+                                 env.model.geom_size[g])
+            centre_gap = min(centre_gap, dist.min())
+        if env.subtask_signals()["grasped"]:
+            counts.append(c)
+            depth = max(depth, dep)
+            local.append((np.linalg.inv(env.eef_pose()) @ np.r_[nodes[1], 1.0])[:3])  # grasped vertex, tool frame
+    assert env.is_success(), env.failure_reason()
+    counts = np.array(counts)
+    assert len(counts) > 50  # held through the carry
+    assert np.median(counts.sum(axis=1)) >= 10 and np.all(counts.sum(axis=1) >= 3)
+    assert np.median(counts.min(axis=1)) >= 4  # both pads in contact, several pairs each
+    assert depth < 0.003  # mm-level penetration of the 8 mm rope
+    assert centre_gap > 0.005  # no vertex centre gets near, let alone into, a pad (no tunnelling)
+    local = np.array(local)
+    assert np.linalg.norm(local - local[0], axis=1).max() < 0.01  # the grasped vertex does not slip out
+    assert env.pad_clearance() > env.finger_clearance and env.on_table()
+
+
+def test_rope_success_needs_the_rope_on_the_table_and_off_the_fingers():
+    from softmimicgen.sim.tasks.franka_rope import _box_distance
+
+    assert np.allclose(_box_distance(np.array([[0.0, 0, 0], [0.3, 0, 0], [0.3, 0.4, 0]]), np.zeros(3), np.eye(3),
+                                     np.array([0.1, 0.2, 0.3])), [-0.1, 0.2, np.hypot(0.2, 0.2)])
+    env = _env("franka_rope")
+    ok, _ = _run_demo(env, 0)
     assert ok, env.failure_reason()
-    assert sum(s["grasped"] for s in signals) > 50  # held through the carry
+    nodes = env.rope.nodes(env.data)
+    for lift, expected in ((0.004, None), (0.007, "rope_off_table")):  # 5 mm tolerance above the resting height
+        moved = nodes.copy()
+        moved[5, 2] += lift
+        env.rope.set_vertices(env.data, moved)
+        mujoco.mj_forward(env.model, env.data)
+        assert env.failure_reason() == expected
+    gap = env.pad_clearance()
+    moved = nodes.copy()
+    moved[8] = env.data.geom_xpos[env.pad_geoms[0]]  # a vertex at a pad's centre: overlap
+    env.rope.set_vertices(env.data, moved)
+    mujoco.mj_forward(env.model, env.data)
+    assert env.pad_clearance() < -env.rope.config.radius
+    env.rope.set_vertices(env.data, nodes)
+    mujoco.mj_forward(env.model, env.data)
+    assert env.failure_reason() is None
+    env.finger_clearance = gap + 0.001  # the same end state fails when the pads must be farther than they are
+    try:
+        assert env.failure_reason() == "stuck_to_finger"
+    finally:
+        env.finger_clearance = 0.01
 
 
 def test_cube_stack_with_attach_grasp():
