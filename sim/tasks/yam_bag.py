@@ -33,9 +33,11 @@ Distributions:
 
 * ``"source"`` (D): bag centre ``BAG_CENTER`` +- 1 cm, yaw +- 3 deg, near wall leaning ``LEAN_SOURCE`` +- 2 deg;
   banana at ``BANANA_XY`` +- 1 cm, yaw +- 5 deg.
-* ``"target"`` (D'): bag centre +- 5 cm in x and y, yaw +- 30 deg, near wall leaning ``LEAN_TARGET`` (from nearly
-  upright - the opening half closed - to folded flat into the bag); banana +- 8 cm in x and y, yaw +- 20 deg. Scenes
-  where the banana would lie within 3 cm of the bag's footprint are resampled from the same seed stream.
+* ``"target"`` (D'): bag centre +- 5 cm in x and y, yaw +- 30 deg, near wall leaning in one of the ``LEAN_TARGET``
+  bands (the opening half closed, or the wall folded flat into the bag); banana +- 8 cm in x and y, yaw +- 20 deg.
+  Scenes where the banana would lie within 3 cm of the bag's footprint are resampled from the same seed stream.
+  In the half-closed band the banana can fall through the 6 cm mouth even without opening; in the folded band and in
+  D it lands on the folded wall (outside the bag) unless the bag is opened.
 
 Success (held at the final step):
 
@@ -74,9 +76,12 @@ MOUNT_Y = 0.26
 #: nominal bag centre (x, y), world, metres, and its yaw (radians; 0: long side along x, near wall facing -y)
 BAG_CENTER = np.array([0.25, -0.03])
 BAG_YAW = 0.0
-#: near-wall lean (radians): D, and the D' range
+#: initial near-wall lean (radians) in D, and the two D' bands (sampled uniformly over their union): 25-35 deg settles
+#: half closed (mouth ~6.4 cm of 11, rim 8.7 cm high), 60-80 deg folds the wall flat into the bag (mouth 3-6 cm, rim
+#: 1.5-4 cm high). Leans of 40-55 deg are left out: there the wall's fall is chaotic (it may tip outwards and open the
+#: bag, or keep sliding for over 1.5 s).
 LEAN_SOURCE = np.deg2rad(62.0)
-LEAN_TARGET = (np.deg2rad(20.0), np.deg2rad(80.0))
+LEAN_TARGET = ((np.deg2rad(25.0), np.deg2rad(35.0)), (np.deg2rad(60.0), np.deg2rad(80.0)))
 #: nominal banana position (x, y), world, metres, and chord heading (radians)
 BANANA_XY = np.array([0.2, 0.15])
 BANANA_YAW = 0.0
@@ -91,6 +96,15 @@ RETRACT_CLEARANCE = 0.04
 #: scene camera (world, metres)
 SCENE_EYE = (0.8, -0.05, 0.75)
 SCENE_TARGET = (0.2, 0.0, 0.05)
+
+
+def _sample_bands(rng: np.random.Generator, bands: tuple[tuple[float, float], ...]) -> float:
+    """A value drawn uniformly over the union of disjoint intervals ``bands``."""
+    widths = np.array([hi - lo for lo, hi in bands])
+    u = rng.uniform(0.0, widths.sum())
+    k = int(np.searchsorted(np.cumsum(widths), u, side="right"))
+    k = min(k, len(bands) - 1)
+    return float(bands[k][0] + u - (np.cumsum(widths)[k] - widths[k]))
 
 
 def _subtasks() -> dict[str, tuple[SubtaskSpec, ...]]:
@@ -123,7 +137,8 @@ class YamBagTask(ComposedTaskEnv):
     integrator = "discrete"
     timestep = 0.0025
     max_episode_steps = 320
-    settle_steps = 280
+    #: 1 s: a leaning wall needs up to 1 s to fall and come to rest (vertices below 1 cm/s)
+    settle_steps = 400
     task_spec = TaskSpec(arms=_subtasks(), constraints=(
         Sequential(("right", 1), ("left", 1)),
         Sequential(("left", 1), ("right", 2)),
@@ -168,7 +183,7 @@ class YamBagTask(ComposedTaskEnv):
             for _ in range(100):
                 center = BAG_CENTER + rng.uniform(-0.05, 0.05, size=2)
                 yaw = BAG_YAW + rng.uniform(-np.deg2rad(30), np.deg2rad(30))
-                lean = rng.uniform(*LEAN_TARGET)
+                lean = _sample_bands(rng, LEAN_TARGET)
                 xy = BANANA_XY + rng.uniform(-0.08, 0.08, size=2)
                 byaw = BANANA_YAW + rng.uniform(-np.deg2rad(20), np.deg2rad(20))
                 if not self._overlaps(center, yaw, xy, byaw, margin=0.03):
@@ -260,7 +275,7 @@ class YamBagTask(ComposedTaskEnv):
             "banana": {"arc_radius": n.arc_radius, "half_angle": n.half_angle, "radius": n.radius, "mass": n.mass},
             "open_width_ratio": OPEN_WIDTH, "open_height_ratio": OPEN_HEIGHT, "max_tilt_rad": float(MAX_TILT),
             "retract_clearance_m": RETRACT_CLEARANCE, "solver": "CG",
-            "lean_target_rad": [float(v) for v in LEAN_TARGET]})
+            "lean_target_rad": [[float(v) for v in band] for band in LEAN_TARGET]})
         return meta
 
     # --- scripted demonstrator --------------------------------------------------------------------------------------
@@ -279,8 +294,8 @@ class YamBagTask(ComposedTaskEnv):
         return float(np.arctan2(away[1], away[0])) + np.pi
 
     def _rim_path(self, grasp_local: np.ndarray, steps: int) -> list[np.ndarray]:
-        """Bag-frame positions (metres) of the grasped rim vertex from ``grasp_local`` to the open pose, swung about the near wall's bottom
-        edge (angle and radius interpolated, min-jerk free: the segments are one step each)."""
+        """Bag-frame positions (metres) of the grasped rim vertex from ``grasp_local`` to the open pose, swung about
+        the near wall's bottom edge (angle and radius interpolated on a cosine profile; one step per position)."""
         c = self.bag.config
         pivot = np.array([-c.width / 2, c.floor_z])  # (y, z) of the bottom edge
         d0 = np.array([grasp_local[1], grasp_local[2]]) - pivot
