@@ -11,6 +11,10 @@ this process through :func:`softmimicgen.generator.run_attempt` (no dataset is w
 best (``--k``; 1 = the paper's argmin), ``random`` uniformly. With one source every strategy picks it, so N=1 runs
 once (``registration_cost``).
 
+``--select_source=shared`` makes the first choice of an attempt fix the source episode for its later subtasks
+(MimicGen's default, ``generation_select_src_per_subtask=False``) on this env instance; the Franka tasks' own
+spec is ``per_arm`` (a new choice per subtask).
+
 ``--source_distribution=target`` records the sources with the scripted demonstrator in the task's wide distribution
 (scene seeds from ``source_seed``, disjoint from the attempt seeds) instead of the narrow D: a source set with more
 variety, for when the narrow D makes every source alike.
@@ -253,6 +257,9 @@ def run_task(task: str, args: argparse.Namespace, out: Path, results: dict[str, 
     r = results["tasks"].setdefault(task, {"settings": []})
     env = make_task(task, **camera_kwargs(False, 84))
     r["code"] = code_state()  # the task and generator modules are loaded now, once for the whole process
+    if args.select_source:  # this env instance only: the task's class-level spec is untouched
+        env.task_spec = replace(env.task_spec, select_source=args.select_source)
+    r["select_source"] = env.task_spec.select_source
     if not (source_root / "meta" / "info.json").exists():
         t0 = time.perf_counter()
         r["source_seeds"] = record_sources(task, source_root, sources[-1], args.source_seed, args.source_distribution)
@@ -284,7 +291,9 @@ def run_task(task: str, args: argparse.Namespace, out: Path, results: dict[str, 
 def format_tables(results: dict[str, Any]) -> str:
     """Markdown: success per setting with Wilson 95% intervals and failures; success by cost rank of the choice."""
     dist = results["settings"]["source_distribution"]
-    lines = [f"| task | sources ({dist}) | strategy (k) | success | 95% Wilson | failures | choice = cost argmin |",
+    shared = {r.get("select_source", "per_arm") for r in results["tasks"].values()}
+    lines = [f"select_source: {', '.join(sorted(shared))}", "",
+             f"| task | sources ({dist}) | strategy (k) | success | 95% Wilson | failures | choice = cost argmin |",
              "|---|---:|---|---|---|---|---:|"]
     for task, r in results["tasks"].items():
         for s in r["settings"]:
@@ -345,6 +354,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0, help="generation seed (the attempts' D' scenes)")
     p.add_argument("--source_seed", type=int, default=0, help="scene seed of the first source demo")
     p.add_argument("--source_distribution", default="source", choices=("source", "target"))
+    p.add_argument("--select_source", default=None, choices=("per_arm", "shared"),
+                   help="override the task spec's select_source (shared: the first choice fixes the source episode "
+                        "for every later subtask, MimicGen's default); default: the task's own")
     p.add_argument("--output", default="outputs/bench_selection")
     p.add_argument("--tables", default=None, help="only print the tables of an existing selection_bench.json")
     args = p.parse_args(argv)
