@@ -237,11 +237,14 @@ def run_setting(env, library: SourceLibrary, cfg: GenerationConfig, attempts: in
             by_rank[r["first_cost_rank"]][0] += int(r["success"])
             by_rank[r["first_cost_rank"]][1] += 1
     lo, hi = wilson_interval(ok, attempts)
+    same = [r["success"] for r in records if len(set(r["sources"])) == 1]
+    mixed = [r["success"] for r in records if len(set(r["sources"])) > 1]
     return {"num_sources": n, "strategy": cfg.selection_strategy, "k": cfg.selection_k, "attempts": attempts,
             "successes": ok, "rate": ok / attempts, "wilson95": [lo, hi], "failures": fails,
             "success_by_first_cost_rank": {str(k): v for k, v in sorted(by_rank.items())},
             "corr_cost_excess_success": point_biserial([r["first_cost_excess"] for r in records],
                                                        [r["success"] for r in records]),
+            "success_same_source": [sum(same), len(same)], "success_mixed_sources": [sum(mixed), len(mixed)],
             "wall_s": wall, "records": records}
 
 
@@ -257,9 +260,7 @@ def run_task(task: str, args: argparse.Namespace, out: Path, results: dict[str, 
     r = results["tasks"].setdefault(task, {"settings": []})
     env = make_task(task, **camera_kwargs(False, 84))
     r["code"] = code_state()  # the task and generator modules are loaded now, once for the whole process
-    if args.select_source:  # this env instance only: the task's class-level spec is untouched
-        env.task_spec = replace(env.task_spec, select_source=args.select_source)
-    r["select_source"] = env.task_spec.select_source
+    task_spec = env.task_spec
     if not (source_root / "meta" / "info.json").exists():
         t0 = time.perf_counter()
         r["source_seeds"] = record_sources(task, source_root, sources[-1], args.source_seed, args.source_distribution)
@@ -273,37 +274,47 @@ def run_task(task: str, args: argparse.Namespace, out: Path, results: dict[str, 
     r["source_descriptors"] = [describe(task, seg.start_nodes()) for seg in full.candidates(arm, 0)]
     r["scene_descriptors"] = [d for _, d in scans]
     r["first_costs"] = first_costs
-    for n in sources:
-        lib = sub_library(full, n)
-        for strategy in strategies if n > 1 else strategies[:1]:
-            k = None if strategy == "random" else args.k
-            cfg = replace(base, selection_strategy=strategy, selection_k=k)
-            s = run_setting(env, lib, cfg, args.attempts, first_costs)
-            s["time_utc"], s["load"] = time.strftime("%H:%M", time.gmtime()), os.getloadavg()[0]
-            r["settings"].append(s)
-            lo, hi = s["wilson95"]
-            print(f"{task} N={n} {strategy} k={k}: {s['successes']}/{s['attempts']} [{100 * lo:.0f}-{100 * hi:.0f}%] "
-                  f"{s['failures']} ({s['wall_s']:.0f} s, load {s['load']:.1f})", flush=True)
-            (out / "selection_bench.json").write_text(json.dumps(results, indent=1, default=str))
+    r["source_wrist_yaw_deg"] = {  # per subtask: the commanded wrist yaw at each source segment's start
+        f"{a}/{i}": [_wrap_deg(_heading(seg.window(seg.start, seg.start + 1)[0][0][:2, 0]))
+                     for seg in full.candidates(a, i)] for (a, i) in full.segments}
+    for select_source in (args.select_source or task_spec.select_source).split(","):
+        # this env instance only: the task's class-level spec is untouched
+        env.task_spec = replace(task_spec, select_source=select_source)
+        for n in sources:
+            lib = sub_library(full, n)
+            for strategy in strategies if n > 1 else strategies[:1]:
+                k = None if strategy == "random" else args.k
+                cfg = replace(base, selection_strategy=strategy, selection_k=k)
+                s = run_setting(env, lib, cfg, args.attempts, first_costs)
+                s["select_source"] = select_source
+                s["time_utc"], s["load"] = time.strftime("%H:%M", time.gmtime()), os.getloadavg()[0]
+                r["settings"].append(s)
+                lo, hi = s["wilson95"]
+                print(f"{task} {select_source} N={n} {strategy} k={k}: {s['successes']}/{s['attempts']} "
+                      f"[{100 * lo:.0f}-{100 * hi:.0f}%] {s['failures']} same/mixed sources "
+                      f"{s['success_same_source']}/{s['success_mixed_sources']} "
+                      f"({s['wall_s']:.0f} s, load {s['load']:.1f})", flush=True)
+                (out / "selection_bench.json").write_text(json.dumps(results, indent=1, default=str))
     env.close()
 
 
 def format_tables(results: dict[str, Any]) -> str:
     """Markdown: success per setting with Wilson 95% intervals and failures; success by cost rank of the choice."""
     dist = results["settings"]["source_distribution"]
-    shared = {r.get("select_source", "per_arm") for r in results["tasks"].values()}
-    lines = [f"select_source: {', '.join(sorted(shared))}", "",
-             f"| task | sources ({dist}) | strategy (k) | success | 95% Wilson | failures | choice = cost argmin |",
-             "|---|---:|---|---|---|---|---:|"]
+    lines = [f"| task | select_source | sources ({dist}) | strategy (k) | success | 95% Wilson | failures | "
+             "choice = cost argmin | success: one source / mixed |", "|---|---|---:|---|---|---|---|---:|---|"]
     for task, r in results["tasks"].items():
         for s in r["settings"]:
             lo, hi = s["wilson95"]
             fails = ", ".join(f"{k} {v}" for k, v in sorted(s["failures"].items(), key=lambda kv: -kv[1])) or "-"
             best = s["success_by_first_cost_rank"].get("0", [0, 0])[1]
             k = "" if s["strategy"] == "random" else f" (k={s['k']})"
-            lines.append(f"| {task} | {s['num_sources']} | {s['strategy']}{k} | {s['successes']}/{s['attempts']} "
-                         f"({100 * s['rate']:.0f}%) | {100 * lo:.0f}-{100 * hi:.0f}% | {fails} | "
-                         f"{best}/{s['attempts']} |")
+            one = [x["success"] for x in s["records"] if len(set(x["sources"])) == 1]
+            mixed = [x["success"] for x in s["records"] if len(set(x["sources"])) > 1]
+            split = f"{sum(one)}/{len(one)} / {sum(mixed)}/{len(mixed)}"
+            lines.append(f"| {task} | {s.get('select_source', 'per_arm')} | {s['num_sources']} | {s['strategy']}{k} | "
+                         f"{s['successes']}/{s['attempts']} ({100 * s['rate']:.0f}%) | "
+                         f"{100 * lo:.0f}-{100 * hi:.0f}% | {fails} | {best}/{s['attempts']} | {split} |")
     lines += ["", "| task | sources | strategy | success by cost rank of the first choice (0 = lowest cost) | "
               "corr(cost excess, success) |", "|---|---:|---|---|---:|"]
     for task, r in results["tasks"].items():
@@ -354,8 +365,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0, help="generation seed (the attempts' D' scenes)")
     p.add_argument("--source_seed", type=int, default=0, help="scene seed of the first source demo")
     p.add_argument("--source_distribution", default="source", choices=("source", "target"))
-    p.add_argument("--select_source", default=None, choices=("per_arm", "shared"),
-                   help="override the task spec's select_source (shared: the first choice fixes the source episode "
+    p.add_argument("--select_source", default=None,
+                   help="per_arm and/or shared, comma-separated: override the task spec's select_source (shared: "
+                        "the first choice fixes the source episode "
                         "for every later subtask, MimicGen's default); default: the task's own")
     p.add_argument("--output", default="outputs/bench_selection")
     p.add_argument("--tables", default=None, help="only print the tables of an existing selection_bench.json")
