@@ -22,6 +22,8 @@ rest (every vertex slower than 5 cm/s), the towel released, and the tool at leas
 
 from __future__ import annotations
 
+import dataclasses
+
 import mujoco
 import numpy as np
 
@@ -32,6 +34,10 @@ from ..registry import register_task
 from ..spec import SubtaskSpec, TaskSpec
 
 TOWEL_CENTER = np.array([0.52, 0.0])
+#: constraint solver settings by ``physics`` name: (solver, tolerance)
+FINGER_BODIES = ("panda/left_finger", "panda/right_finger")
+FINGER_JOINTS = ("panda/finger_joint1", "panda/finger_joint2")
+PHYSICS = {"legacy": (mujoco.mjtSolver.mjSOL_NEWTON, 1e-8), "fast": (mujoco.mjtSolver.mjSOL_CG, 1e-5)}
 
 
 @register_task("franka_towel")
@@ -49,11 +55,22 @@ class FrankaTowelTask(FrankaTaskEnv):
                     action_noise=0.003, soft=True),
     )})
 
+    #: finger joint speed (m/s) above which a pinch grasp is still closing (``is_grasping`` returns None)
+    finger_settle_speed = 0.01
+
     def __init__(self, fold_threshold: float = 0.02, towel: TowelConfig | None = None,
-                 target_scale_range: tuple[float, float] = (0.85, 1.15), **kwargs) -> None:
+                 target_scale_range: tuple[float, float] = (0.85, 1.15), selfcollide: str | None = None,
+                 physics: str = "fast", release_clearance: float = 0.02, **kwargs) -> None:
+        if physics not in PHYSICS:
+            raise ValueError(f"physics must be one of {sorted(PHYSICS)}, got {physics!r}")
         self.fold_threshold = float(fold_threshold)
         self.target_scale_range = (float(target_scale_range[0]), float(target_scale_range[1]))
-        self._towel_config = towel or TowelConfig()
+        self.physics = physics
+        self.release_clearance = float(release_clearance)
+        config = towel or TowelConfig()
+        if selfcollide is not None:
+            config = dataclasses.replace(config, selfcollide=selfcollide)
+        self._towel_config = config
         super().__init__(**kwargs)
         self.towel: Towel = self._objects["towel"]
         n = self.towel.count
@@ -61,9 +78,34 @@ class FrankaTowelTask(FrankaTaskEnv):
         self.grasp_corner, self.target_corner = fold_corners(n)
         #: nodes flattened into observation.environment_state: every other grid line, borders included (36 nodes)
         self.env_node_indices = grid_lines_subset(n, stride=2)
+        m = self.model
+        fingers = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in FINGER_BODIES}
+        self._pad_boxes = [g for g in range(m.ngeom) if m.geom_bodyid[g] in fingers and m.geom_contype[g]
+                           and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX]
+        self._finger_dofs = np.array([m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j)]
+                                      for j in FINGER_JOINTS])
 
     def build_objects(self) -> list:
         return [Towel("towel", self._towel_config)]
+
+    #: pinch-mode contact of the finger pads with the towel (see the module doc): margin (m), solref (time constant s,
+    #: damping ratio), solimp; MuJoCo mixes them with the towel's own contact settings (equal solmix: the mean)
+    pad_margin = 0.002
+    pad_solref = (0.004, 1.0)
+    pad_solimp = (0.95, 0.99, 0.0001)
+
+    def customize_spec(self, spec: mujoco.MjSpec) -> None:
+        solver, tolerance = PHYSICS[self.physics]
+        spec.option.solver = solver
+        spec.option.tolerance = tolerance
+        if self.grasp_mode != "pinch":
+            return
+        for name in FINGER_BODIES:
+            for g in spec.body(name).geoms:
+                if g.contype or g.conaffinity:
+                    g.margin = self.pad_margin
+                    g.solref = list(self.pad_solref)
+                    g.solimp = [*self.pad_solimp, 0.5, 2.0]
 
     # --- scene distribution -----------------------------------------------------------------------------------------
     def reset_objects(self, rng: np.random.Generator, distribution: str) -> None:
@@ -93,6 +135,30 @@ class FrankaTowelTask(FrankaTaskEnv):
         nodes = self.towel.nodes(self.data)
         return float(np.linalg.norm(nodes[self.mirror_pairs[:, 0]] - nodes[self.mirror_pairs[:, 1]], axis=1).mean())
 
+    def pad_clearance(self) -> float:
+        """Smallest distance between the towel surface (vertex spheres of the flex ``radius``) and the finger pad
+        boxes (the finger geoms that touch the towel in pinch mode), metres; negative when a vertex is inside."""
+        d, m = self.data, self.model
+        nodes = self.towel.nodes(d)
+        best = np.inf
+        for g in self._pad_boxes:
+            local = (nodes - d.geom_xpos[g]) @ d.geom_xmat[g].reshape(3, 3)
+            excess = np.abs(local) - m.geom_size[g]
+            outside = np.linalg.norm(np.maximum(excess, 0.0), axis=1)
+            inside = np.minimum(excess.max(axis=1), 0.0)
+            best = min(best, float((outside + inside).min()))
+        return best - self.towel.config.radius
+
+    def is_grasping(self, arm: str = "arm") -> bool | None:
+        """Attach mode: a towel vertex is tied to the hand. Pinch mode: both pads touch the towel while the gripper
+        is commanded closed, or None while the fingers are still moving (faster than ``finger_settle_speed``), so
+        the generator's grasp monitor fails an attempt only once the fingers have closed on nothing."""
+        if self.attach is not None:
+            return super().is_grasping(arm)
+        if float(np.abs(self.data.qvel[self._finger_dofs]).max()) > self.finger_settle_speed:
+            return None
+        return self._grasped()
+
     def _grasped(self) -> bool:
         if self.attach is not None:
             body = self.attached_body()
@@ -113,10 +179,12 @@ class FrankaTowelTask(FrankaTaskEnv):
         nodes = self.towel.nodes(self.data)
         if self.mirror_distance() >= self.fold_threshold:
             return "not_folded"
-        if nodes[:, 2].max() > 0.03:
-            return "towel_not_flat"
         if self._grasped():
             return "still_grasped"
+        if self.pad_clearance() < self.release_clearance:
+            return "stuck_to_finger"
+        if nodes[:, 2].max() > 0.03:
+            return "towel_not_flat"
         if self.eef_pose()[2, 3] < nodes[:, 2].max() + 0.05:
             return "gripper_not_away"
         if self.towel.vertex_speed(self.data) > 0.05:
@@ -139,6 +207,11 @@ class FrankaTowelTask(FrankaTaskEnv):
     arc_height_ratio = 0.4
     #: drop point beyond corner 90 along the diagonal, metres (the corner springs back ~2 cm on release)
     overshoot = 0.065
+    pinch_lift = 0.0
+    pinch_arc_height_ratio = 0.3
+    pinch_overshoot = 0.03
+    pinch_close_steps = 12
+    pinch_release_steps = 6
 
     def make_demonstrator(self, seed: int = 0):
         """Grasp corner 9, carry it on an arc (apex ``arc_height_ratio`` x the carry distance) to ``overshoot``
@@ -165,20 +238,24 @@ class FrankaTowelTask(FrankaTaskEnv):
         a, b = nodes[self.grasp_corner], nodes[self.target_corner]
         diag = (b[:2] - a[:2]) / np.linalg.norm(b[:2] - a[:2])
         yaw = float(np.arctan2(diag[1], diag[0])) + rng.uniform(-0.05, 0.05)  # fingers across the diagonal
-        lift = 0.004 if self.grasp_mode == "attach" else 0.0
+        if self.grasp_mode == "pinch":
+            lift, ratio, overshoot = self.pinch_lift, self.pinch_arc_height_ratio, self.pinch_overshoot
+            close, release = self.pinch_close_steps, self.pinch_release_steps
+        else:
+            lift, ratio, overshoot, close, release = 0.004, self.arc_height_ratio, self.overshoot, 4, 6
         z0 = a[2] + lift
-        dest = b[:2] + self.overshoot * diag
+        dest = b[:2] + overshoot * diag
         dist = float(np.linalg.norm(dest - a[:2]))
         point = lambda xy, z: down_pose(np.array([xy[0], xy[1], z]), yaw)  # noqa: E731
 
         segs = [Segment(point(a[:2], z0 + 0.08), 0.0, 22), Segment(point(a[:2], z0), 0.0, 14),
-                Segment(point(a[:2], z0), 1.0, 4 if self.grasp_mode == "attach" else 12)]
+                Segment(point(a[:2], z0), 1.0, close)]
         n_arc = 50
         for k in range(1, n_arc + 1):
             u = 0.5 - 0.5 * np.cos(np.pi * k / n_arc)
             xy = (1 - u) * a[:2] + u * dest
-            z = z0 + self.arc_height_ratio * dist * np.sin(np.pi * u) + 0.015 * u
+            z = z0 + ratio * dist * np.sin(np.pi * u) + 0.015 * u
             segs.append(Segment(point(xy, z), 1.0, 1))
-        segs += [Segment(point(dest, z0 + 0.006), 1.0, 8), Segment(point(dest, z0 + 0.006), 0.0, 6),
+        segs += [Segment(point(dest, z0 + 0.006), 1.0, 8), Segment(point(dest, z0 + 0.006), 0.0, release),
                  Segment(point(dest, 0.16), 0.0, 14), Segment(point(dest, 0.16), 0.0, 12)]
         return self.waypoint_script(segs)
