@@ -288,8 +288,10 @@ def main(argv: list[str] | None = None) -> int:
         p.error("--eval_at steps must be <= --steps")
 
     def sources(w_sim: float, w_real: float) -> list:
-        return [MixtureSource(args.sim_repo_id, args.sim, w_sim, name="sim"),
+        """The datasets sampled (weight > 0: a single-domain condition never sees the other's data or stats)."""
+        both = [MixtureSource(args.sim_repo_id, args.sim, w_sim, name="sim"),
                 MixtureSource(args.real, args.real_root, w_real, real_map, name="real")]
+        return [s for s in both if s.weight > 0]
 
     names = {"real": ("real-only", (0.0, 1.0)), "sim": ("sim-only (zero-shot)", (1.0, 0.0)),
              "cotrain": (f"co-trained ({args.sim_weight:g} sim)", (args.sim_weight, 1.0 - args.sim_weight))}
@@ -298,10 +300,9 @@ def main(argv: list[str] | None = None) -> int:
     results: dict[str, Any] = {}
     overrides = json.loads(args.overrides)
     try:
-        for cond in args.conditions:
-            name, (w_sim, w_real) = names[cond]
-            per_seed = []
-            for seed in args.seeds:
+        for seed in args.seeds:  # seeds outside: an interrupted run still has every condition for the first seeds
+            for cond in args.conditions:
+                name, (w_sim, w_real) = names[cond]
                 episodes: dict[str, list[bool]] = {}
                 eval_s: list[float] = []
 
@@ -315,11 +316,11 @@ def main(argv: list[str] | None = None) -> int:
                 rec = {"seed": seed, "checkpoints": {k: float(np.mean(v)) for k, v in episodes.items()},
                        "episodes": episodes, "loss_first": losses[0], "loss_last": losses[-1],
                        "train_steps_per_s": rate, "eval_s": eval_s}
-                per_seed.append(rec)
-                print(f"{name} seed {seed}: success {rec['checkpoints']}, loss {losses[0]:.2f} -> {losses[-1]:.2f}, "
-                      f"{rate:.0f} steps/s, eval {sum(eval_s):.0f} s", flush=True)
-                results[name] = {"seeds": per_seed, "weights": {"sim": w_sim, "real": w_real},
-                                 "summary": summarize(per_seed)}
+                res = results.setdefault(name, {"seeds": [], "weights": {"sim": w_sim, "real": w_real}})
+                res["seeds"].append(rec)
+                res["summary"] = summarize(res["seeds"])
+                print(f"{name} seed {seed}: success {rec['checkpoints']}, loss {losses[0]:.2f} -> "
+                      f"{losses[-1]:.2f}, {rate:.0f} steps/s, eval {sum(eval_s):.0f} s", flush=True)
                 (out / "results.json").write_text(json.dumps(
                     {"args": vars(args), "shift": shift.to_dict(), "task_kwargs": json_ready(task_kwargs),
                      "eval_seeds": [EVAL_SEED, EVAL_SEED + args.eval_episodes - 1], "results": results}, indent=1))

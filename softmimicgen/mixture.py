@@ -207,7 +207,8 @@ def combined_stats(stats: Sequence[Mapping[str, Mapping[str, Any]]], weights: Se
                    keys: Sequence[str]) -> dict[str, dict[str, np.ndarray]]:
     """Normalisation statistics of the mixture as sampled with ``weights`` (per dataset, normalised).
 
-    mean = sum w_d mean_d; std from the law of total variance; min/max over all datasets; count summed. Quantiles
+    mean = sum w_d mean_d; std from the law of total variance; min/max over the datasets sampled (weight > 0);
+    count summed. Quantiles
     are left out (not combinable from summaries): use MEAN_STD or MIN_MAX normalisation with a mixture.
     """
     w = np.asarray(weights, dtype=np.float64)
@@ -221,8 +222,8 @@ def combined_stats(stats: Sequence[Mapping[str, Mapping[str, Any]]], weights: Se
         out[key] = {
             "mean": mean,
             "std": np.sqrt(np.maximum(second - mean**2, 0.0)),
-            "min": np.min([np.asarray(p["min"], np.float64) for p in per], axis=0),
-            "max": np.max([np.asarray(p["max"], np.float64) for p in per], axis=0),
+            "min": np.min([np.asarray(p["min"], np.float64) for wd, p in zip(w, per, strict=True) if wd > 0], axis=0),
+            "max": np.max([np.asarray(p["max"], np.float64) for wd, p in zip(w, per, strict=True) if wd > 0], axis=0),
             "count": np.asarray([sum(int(np.ravel(p.get("count", [0]))[0]) for p in per)]),
         }
     return out

@@ -100,6 +100,8 @@ def test_combined_stats_are_the_stats_of_the_mixture_as_sampled(data):
     hi = {"k": {"mean": [3.0], "std": [0.0], "min": [3.0], "max": [3.0], "count": [4]}}
     one = combined_stats([lo, hi], [1, 1], ["k"])
     assert one["k"]["mean"][0] == 2.0 and one["k"]["std"][0] == pytest.approx(1.0) and one["k"]["count"][0] == 8
+    only_hi = combined_stats([lo, hi], [0, 1], ["k"])  # a dataset never sampled does not widen min/max
+    assert only_hi["k"]["min"][0] == 3.0 and only_hi["k"]["mean"][0] == 3.0
 
 
 def test_reconciliation_errors_name_the_feature(data):
