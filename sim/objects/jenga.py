@@ -50,9 +50,9 @@ class TowerConfig:
     mass: float = 0.04
     friction: float = 0.4
     pink_layer: int = 3
-    pink_slot: int = 2
+    pink_slot: int = 0
     pink_range: float = 0.35
-    pink_damping: float = 0.05
+    pink_damping: float = 0.2
     pink_friction: float = 0.15
 
 

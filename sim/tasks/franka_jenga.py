@@ -1,7 +1,7 @@
 """``franka_jenga``: whip the pink block out of a Jenga-like tower with a whip held in the Panda's hand.
 
 Scene: a 4-layer tower of 0.10 x 0.033 x 0.02 m blocks (3 per layer, alternating directions; 11 free blocks) on the
-table, and one pink block (top layer 3, outer slot 2) that moves only in the table plane (slide x/y + hinge z). The
+table, and one pink block (top layer 3, outer slot 0: the side nearer the robot) that moves only in the table plane (slide x/y + hinge z). The
 pink block starts **fully inside** the tower (no protrusion): its two end faces are flush with the tower's faces.
 Its contacts use friction 0.15 (the other blocks 0.4). The whip (:mod:`softmimicgen.sim.objects.whip`) is a 6 cm
 square handle (a free body) and an elastic rod (21 vertices, 0.342 m from the handle end to the tip, 50 g). The
@@ -13,10 +13,12 @@ hand holds the handle across its width:
   fingers close on it as in pinch mode.
 
 The arm starts raised (tool at (0.45, 0, 0.5) m pointing down, so the hanging whip clears the table), carries the
-whip to the pink block's end face, lets it settle, then sweeps it along the pink block's length (tower-frame line
-``x`` = the block's centre line, from ``y = +0.16`` to ``-0.12`` m in 0.8 s, rod tip ``strike_tip_z`` above the
-table: between the top of layer 2 and the top of the tower), so the lower rod pushes the block out of its slot
-through the tower's far face; then it rises 0.2 m, out of the block's path, and holds.
+whip in front of the pink block's end face (1.5 s), lets it settle (0.5 s), then sweeps it along the pink block's
+length (tower-frame line ``x`` = the block's centre line, from ``y = +0.16`` to ``-0.12`` m in 0.8 s, rod tip
+``strike_tip_z`` = 4.5 cm above the table, level with layer 2: the tip rides along layer 2's side face while the rod
+above it pushes the pink block out of its slot through the tower's far face); then it rises 8 cm, out of the block's
+path, and holds (0.5 s). In D the tip height at rest may lie anywhere in about 1.5 .. 7 cm (measured on seeds 0-1):
+that tolerance is what lets one source demo cover the whip's spread in D'.
 
 Distributions (tower frame: centre on the table, yaw; see :mod:`softmimicgen.sim.objects.jenga`; whip shape: see
 :meth:`softmimicgen.sim.objects.whip.Whip.set_shape`; grip: the handle centre's offset from the tool point along the
@@ -82,17 +84,24 @@ class FrankaJengaTask(FrankaTaskEnv):
     integrator = "discrete"
     default_grasp_mode = "pinch"
     max_episode_steps = 200
-    settle_steps = 100
+    #: physics step (s): 5 ms, 10 substeps per 50 ms control step (2 ms / 25 substeps before: the same success,
+    #: ~1.8x the cost; at 10 ms the pads lose the handle)
+    timestep = 0.005
+    settle_steps = 40  # 0.2 s
     #: nominal pink block protrusion out of the tower face (m); 0 = fully inside
     protrusion = 0.0
     #: demonstrator: rod tip height during the sweep (m), sweep start / end along the block (tower-frame y, m),
     #: sweep duration (steps)
-    strike_tip_z = 0.065
+    strike_tip_z = 0.045
     sweep_from = 0.16
     sweep_to = -0.12
     strike_steps = 16
+    #: demonstrator: carry, whip settle and final hold durations (control steps)
+    carry_steps = 26
+    settle_whip_steps = 10
+    hold_steps = 10
     #: demonstrator: after the sweep the tool rises by ``lift`` (m)
-    lift = 0.2
+    lift = 0.08
     #: the whip counts as dropped when the handle centre is farther than this from its place in the hand (m)
     drop_distance = 0.03
     task_spec = TaskSpec(arms={"arm": (
@@ -254,9 +263,9 @@ class FrankaJengaTask(FrankaTaskEnv):
         end = to_world(line_x, self.sweep_to) - hang[:2]
         point = lambda p, zz: down_pose(np.array([p[0], p[1], zz]), 0.0)  # noqa: E731
         g = HANDLE_GRIP
-        segs = [Segment(point(start, z + 0.02), g, 20), Segment(point(start, z), g, 6),  # carry to the end face
-                Segment(point(start, z), g, 14),  # let the whip settle
+        segs = [Segment(point(start, z + 0.02), g, self.carry_steps), Segment(point(start, z), g, 4),  # carry
+                Segment(point(start, z), g, self.settle_whip_steps),  # let the whip settle
                 Segment(point(end, z), g, self.strike_steps),  # the sweep
-                Segment(point(end, z + self.lift), g, 10),  # up, out of the block's path
-                Segment(point(end, z + self.lift), g, 20)]  # hold: the whip and the block come to rest
+                Segment(point(end, z + self.lift), g, 8),  # up, out of the block's path
+                Segment(point(end, z + self.lift), g, self.hold_steps)]  # hold: the whip and the block come to rest
         return self.waypoint_script(segs)
