@@ -1,11 +1,11 @@
 """``franka_jenga``: whip the pink block out of a Jenga-like tower with a whip held in the Panda's hand.
 
 Scene: a 4-layer tower of 0.10 x 0.033 x 0.02 m blocks (3 per layer, alternating directions; 11 free blocks) on the
-table, and one pink block (top layer 3, outer slot 0: the side nearer the robot) that moves only in the table plane (slide x/y + hinge z). The
-pink block starts **fully inside** the tower (no protrusion): its two end faces are flush with the tower's faces.
-Its contacts use friction 0.15 (the other blocks 0.4). The whip (:mod:`softmimicgen.sim.objects.whip`) is a 6 cm
-square handle (a free body) and an elastic rod (21 vertices, 0.342 m from the handle end to the tip, 50 g). The
-hand holds the handle across its width:
+table, and one pink block (top layer 3, outer slot 0: the side nearer the robot) that moves only in the table plane
+(slide x/y + hinge z, slide damping 0.2 N s/m). The pink block starts **fully inside** the tower (no protrusion): its
+two end faces are flush with the tower's faces. Its contacts use friction 0.15 (the other blocks 0.4). The whip
+(:mod:`softmimicgen.sim.objects.whip`) is a 6 cm square handle (a free body) and an elastic rod (21 vertices,
+0.342 m from the handle end to the tip, 50 g). The hand holds the handle across its width:
 
 * ``grasp_mode="pinch"`` (default): by friction only - the finger pads squeeze the handle (gripper command 1.0,
   servo 1000 N/m, handle friction 1.0, condim 4); nothing ties the whip to the hand.
