@@ -157,8 +157,15 @@ def test_success_needs_the_rest_standing():
     assert env.pink_outside()
     assert env.is_success(), env.failure_reason()
     # now knock a top-layer block down by 3 cm: the rest is no longer standing
-    q = tower._free_qadr[(3, 0)]
+    q = tower._free_qadr[(3, 1)]  # the middle top block
     d.qpos[q + 2] -= 0.03
     mujoco.mj_forward(m, d)
     assert not env.subtask_signals()["tower_standing"]
     assert not env.is_success() and env.failure_reason() == "tower_toppled"
+    assert env.early_failure({"arm": "whip_out_pink"}) == "tower_toppled"  # 3 cm down: certainly fallen
+
+
+def test_no_early_failure_while_standing():
+    env = _env()
+    env.reset(2, "target")
+    assert env.early_failure({"arm": None}) is None

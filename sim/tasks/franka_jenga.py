@@ -66,6 +66,9 @@ START_TOOL_POS = np.array([0.45, 0.0, 0.5])
 #: gripper command while holding the handle (fully closed: the pads squeeze the 2 cm handle)
 HANDLE_GRIP = 1.0
 
+#: physics settings: name -> (timestep s, reset settle steps)
+PHYSICS = {"fast": (0.005, 40), "reference": (0.002, 100)}
+
 #: (low, high) per whip / grip quantity and distribution (see the module doc)
 WHIP_RANGES = {
     "source": {"length": (0.995, 1.005), "stiffness": (0.95, 1.05), "tip_mass": (0.0, 0.001),
@@ -85,9 +88,9 @@ class FrankaJengaTask(FrankaTaskEnv):
     default_grasp_mode = "pinch"
     max_episode_steps = 200
     #: physics step (s): 5 ms, 10 substeps per 50 ms control step (2 ms / 25 substeps before: the same success,
-    #: ~1.8x the cost; at 10 ms the pads lose the handle)
-    timestep = 0.005
-    settle_steps = 40  # 0.2 s
+    #: ~1.8x the cost; at 10 ms the pads lose the handle); see ``PHYSICS``
+    timestep = PHYSICS["fast"][0]
+    settle_steps = PHYSICS["fast"][1]  # 0.2 s
     #: nominal pink block protrusion out of the tower face (m); 0 = fully inside
     protrusion = 0.0
     #: demonstrator: rod tip height during the sweep (m), sweep start / end along the block (tower-frame y, m),
@@ -110,7 +113,14 @@ class FrankaJengaTask(FrankaTaskEnv):
     )})
 
     def __init__(self, margin: float = 0.01, tower: TowerConfig | None = None, whip: WhipConfig | None = None,
-                 **kwargs) -> None:
+                 physics: str = "fast", **kwargs) -> None:
+        """``physics``: ``"fast"`` (5 ms step, 10 substeps, reset settle 0.2 s) or ``"reference"`` (the settings
+        before the speed work: 2 ms, 25 substeps, reset settle 100 steps = 0.2 s) for same-scene comparisons
+        (``benchmarks/jenga_physics.py``)."""
+        if physics not in PHYSICS:
+            raise ValueError(f"physics must be one of {', '.join(PHYSICS)}, got {physics!r}")
+        self.physics = physics
+        self.timestep, self.settle_steps = PHYSICS[physics]
         self.margin = float(margin)
         self._tower_config = tower or TowerConfig()
         self._whip_config = whip or WhipConfig()
@@ -220,6 +230,10 @@ class FrankaJengaTask(FrankaTaskEnv):
     def is_success(self) -> bool:
         return self.failure_reason() is None
 
+    def early_failure(self, current: dict[str, str | None]) -> str | None:
+        """Fail fast once a tower block has fallen 2 cm off its layer height (blocks do not climb back)."""
+        return None if self.tower.standing(self.data, tol=0.02) else "tower_toppled"
+
     def failure_reason(self) -> str | None:
         if not self.pink_outside():
             if self.handle_slip() >= self.drop_distance:
@@ -234,7 +248,8 @@ class FrankaJengaTask(FrankaTaskEnv):
     def metadata(self) -> dict:
         meta = super().metadata()
         t, w = self.tower.config, self.whip.config
-        meta.update({"margin_m": self.margin, "footprint_side_m": t.length, "protrusion_m": self.protrusion,
+        meta.update({"physics": self.physics, "margin_m": self.margin, "footprint_side_m": t.length,
+                     "protrusion_m": self.protrusion,
                      "success": "pink fully out of the footprint + margin, at rest, rest of the tower standing",
                      "tower": {"layers": t.layers, "block": [t.length, t.width, t.height], "mass": t.mass,
                                "pink": [t.pink_layer, t.pink_slot]},
