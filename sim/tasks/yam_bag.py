@@ -15,15 +15,23 @@ side), lower it, and release it into the bag; the right arm then lets go of the 
 
 Subtasks (per arm) and constraints:
 
-* right: ``grasp_rim`` (bag, non-rigid; ends at ``right_grasped``), ``open_bag`` (bag; ends at ``bag_open``),
-  ``release_rim`` (bag, last);
-* left: ``grasp_banana`` (banana, rigid frame; ends at ``left_grasped``), ``place_banana`` (bag, non-rigid; ends at
-  ``banana_in_bag``), ``retract`` (bag, last);
+* right: ``grasp_rim`` (bag, non-rigid; ends at ``right_grasped``), ``open_bag`` (bag, non-rigid; ends at
+  ``bag_open``), ``hold_open`` (the hand keeps the rim where it is until ``banana_in_bag``), ``release_rim`` (last).
+  The open pose is fixed in the bag (base) frame, so the last two register rigidly on the bag frame in every mode
+  (``registration="rigid"``): a TPS warp of the pulled-open bag is ill-conditioned right at the held rim (Jacobian
+  condition numbers above the generator's limit of 10 rejected some warps);
+* left: ``grasp_banana`` (banana, rigid frame; grasp, lift and, in the source, hold until the bag is open: ends at
+  ``left_ready``), ``place_banana`` (bag, non-rigid; ends at ``banana_in_bag``), ``retract`` (bag, last). Cutting the
+  placing segment only once the source's bag is open makes its registration source the opened bag, as it is when
+  the segment is planned in generation (a collapsed-to-open TPS warp flings the carry about);
 * ``Sequential(right/open_bag -> left/place_banana)``: the left arm's placing is planned only once the right arm's
   opening has ended (so it registers on the opened bag); ``Sequential(left/place_banana -> right/release_rim)``: the
-  right arm holds the bag open until the banana is in.
+  right arm lets go only once the banana is in. (``hold_open`` is its own subtask so that the release segment is cut
+  after the source's holding: otherwise every generated episode would replay the source's whole wait after the
+  generated one.)
 
-Signals: ``right_grasped`` / ``left_grasped`` (a bag rim vertex / the banana attached to that hand); ``bag_open``
+Signals: ``right_grasped`` / ``left_grasped`` (a bag rim vertex / the banana attached to that hand); ``left_ready``
+(``left_grasped`` and ``bag_open``); ``bag_open``
 (mouth width, far minus near middle rim vertex across the bag, >= ``OPEN_WIDTH`` x the bag width, the near rim at
 least ``OPEN_HEIGHT`` x the wall height above the floor, and that rim vertex slower than 3 cm/s relative to the base:
 pulled open and held); ``banana_in_bag`` (the banana released, its centre over the floor 5 mm inside the outline and
@@ -113,11 +121,13 @@ def _subtasks() -> dict[str, tuple[SubtaskSpec, ...]]:
                     num_interpolation_steps=10, action_noise=0.002, soft=True),
         SubtaskSpec(name="open_bag", object_ref="bag", term_signal="bag_open", term_offset_range=(0, 2),
                     num_interpolation_steps=4, action_noise=0.002, soft=True),
+        SubtaskSpec(name="hold_open", object_ref="bag", term_signal="banana_in_bag", term_offset_range=(0, 2),
+                    num_interpolation_steps=2, action_noise=0.001, soft=True, registration="rigid"),
         SubtaskSpec(name="release_rim", object_ref="bag", term_signal=None, num_interpolation_steps=4,
-                    action_noise=0.002, soft=True),
+                    action_noise=0.002, soft=True, registration="rigid"),
     )
     left = (
-        SubtaskSpec(name="grasp_banana", object_ref="banana", term_signal="left_grasped", term_offset_range=(2, 4),
+        SubtaskSpec(name="grasp_banana", object_ref="banana", term_signal="left_ready", term_offset_range=(0, 2),
                     num_interpolation_steps=10, action_noise=0.002, soft=False),
         SubtaskSpec(name="place_banana", object_ref="bag", term_signal="banana_in_bag", term_offset_range=(0, 2),
                     num_interpolation_steps=8, action_noise=0.002, soft=True),
@@ -141,7 +151,7 @@ class YamBagTask(ComposedTaskEnv):
     settle_steps = 400
     task_spec = TaskSpec(arms=_subtasks(), constraints=(
         Sequential(("right", 1), ("left", 1)),
-        Sequential(("left", 1), ("right", 2)),
+        Sequential(("left", 1), ("right", 3)),
     ))
 
     def __init__(self, bag: BagConfig | None = None, banana: BananaConfig | None = None, **kwargs) -> None:
@@ -236,7 +246,8 @@ class YamBagTask(ComposedTaskEnv):
 
     def subtask_signals(self) -> dict[str, bool]:
         return {"right_grasped": self._holds("right", "bag_"), "bag_open": self._bag_open(),
-                "left_grasped": self._holds("left", "banana"), "banana_in_bag": self.banana_in_bag()}
+                "left_grasped": (held := self._holds("left", "banana")), "left_ready": held and self._bag_open(),
+                "banana_in_bag": self.banana_in_bag()}
 
     def _banana_speed(self) -> float:
         vel = np.zeros(6)
@@ -284,8 +295,9 @@ class YamBagTask(ComposedTaskEnv):
     banana_grasp_height = 0.008
     #: open rim position in the bag frame: this far outside the near wall's plane, and at this fraction of the wall
     open_out, open_height = 0.015, 0.95
-    #: banana release: grasp-site height above the upright rim line, metres
+    #: banana release: grasp-site height above the upright rim line, metres; height of the lifted banana's grasp site
     release_height = 0.045
+    carry_height = 0.17
 
     def _natural_yaw(self, arm: str, xy: np.ndarray) -> float:
         """Down-pose yaw (radians) with the tool x axis pointing back at the arm's base (``joint6`` near 0)."""
@@ -314,11 +326,12 @@ class YamBagTask(ComposedTaskEnv):
         """Both arms, open loop from the current scene (timings in control steps at 20 Hz).
 
         Right: above the near middle rim vertex (24), down (12), close (5), swing it open about the wall's bottom
-        edge (30), hold (10 + the left arm's placing), open (5), up and back to 0.2 m (16). Left: above the banana's
-        middle (24), down (12), close (5), lift to 0.2 m (16), wait for the bag to open, carry over the bag's centre
-        with the chord along its long side (26), lower (10), open (6), wait (6), up to 0.22 m (16). The gripper points
-        straight down; the yaw at the grasps is the arm's natural one (the banana's: the one of its chord heading
-        and its reverse nearer to it)."""
+        edge (30), hold (10 + the left arm's placing), open (5), up to 0.18 m and 4 cm back (16). Left: above the
+        banana's middle (24), down (12), close (5), lift to ``carry_height`` (16), hold until the bag is open, carry to
+        4 cm over the release point above the bag's centre with the chord along its long side (26), lower (10), open
+        (6), wait (6), up to 0.18 m and 3 cm back (16). The gripper points straight down; the yaw at the grasps is the
+        arm's natural one (the banana's: the one of its chord heading and its reverse nearer to it).
+        """
         rng = np.random.default_rng(seed)
         d = self.data
         bag_pose = self.bag.pose(d)
@@ -352,26 +365,24 @@ class YamBagTask(ComposedTaskEnv):
         bag_heading = float(np.arctan2(rot[1, 0], rot[0, 0]))
         turn = (bag_heading - heading + np.pi / 2) % np.pi - np.pi / 2  # chord onto the bag's long side (mod pi)
         lifted = bpos.copy()
-        lifted[2] = 0.2
+        lifted[2] = self.carry_height
         left = [Segment(down_pose(bpos + [0, 0, 0.08], ly), 0.0, 24), Segment(down_pose(bpos, ly), 0.0, 12),
                 Segment(down_pose(bpos, ly), 1.0, 5), Segment(down_pose(lifted, ly), 1.0, 16)]
         wait = max(t_open - sum(s.steps for s in left), 0)
-        if wait:
+        if wait:  # hold the banana up until the bag is open
             left.append(Segment(down_pose(lifted, ly), 1.0, wait))
         # the banana's centre (not its frame origin) over the bag's centre
         offset = (self.banana.centre(d) - b_pose[:3, 3])[:2]
         cz, sz = np.cos(turn), np.sin(turn)
         offset = np.array([[cz, -sz], [sz, cz]]) @ offset
         top = world(np.array([0.0, 0.0, c.rim_z])) + np.array([0.0, 0.0, self.release_height])
-        over = top.copy()
-        over[:2] -= offset
-        over[2] += 0.06
-        release = over.copy()
-        release[2] -= 0.06
+        release = top.copy()
+        release[:2] -= offset
+        over = release + np.array([0.0, 0.0, 0.04])
         left += [Segment(down_pose(over, ly + turn), 1.0, 26), Segment(down_pose(release, ly + turn), 1.0, 10),
                  Segment(down_pose(release, ly + turn), 0.0, 6), Segment(down_pose(release, ly + turn), 0.0, 6)]
-        up = release.copy()
-        up[2] = 0.22
+        up = release + rot @ np.array([0.0, 0.03, 0.0])  # up and back towards the left arm (far wall side)
+        up[2] = self.carry_height + 0.01
         left.append(Segment(down_pose(up, ly + turn), 0.0, 16))
         t_placed = sum(s.steps for s in left[:-1])
 
@@ -380,7 +391,7 @@ class YamBagTask(ComposedTaskEnv):
         if hold:
             right.append(Segment(opened, 1.0, hold))
         back = path[-1] + rot @ np.array([0.0, -0.04, 0.0])
-        back[2] = 0.2
+        back[2] = self.carry_height + 0.01
         right += [Segment(opened, 0.0, 5), Segment(down_pose(back, ry), 0.0, 16), Segment(down_pose(back, ry), 0.0, 6)]
         left.append(Segment(down_pose(up, ly + turn), 0.0, 6))
         return self.waypoint_script({"left": left, "right": right})
