@@ -197,7 +197,7 @@ def code_state() -> dict[str, Any]:
         blob = hashlib.sha1(b"blob %d\0" % len(data) + data).hexdigest()
         if head.get(rel) != blob:
             differ.append(rel)
-    return {"head": _git("rev-parse", "--short", "HEAD"), "loaded_files_differing_from_head": sorted(differ),
+    return {"head": _git("rev-parse", "--short", "HEAD"), "loaded_files_differing_from_head": sorted(set(differ)),
             "time_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()), "load": os.getloadavg()[0]}
 
 
