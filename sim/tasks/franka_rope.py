@@ -34,8 +34,9 @@ friction 1.0 on rope and pads, zero contact margin and gap, the rope's contact `
 pads' 0.02 s (MuJoCo mixes them per contact), gripper servo kp 1000 N/m (``robots/panda.py``). Measured while the
 gripper is closed on the scripted demo (``tests/test_tasks_rope_cube.py`` checks the bounds): 4-30 pad-rope
 contacts (median ~20; MuJoCo makes a few per pad box and rope capsule pair, far below any cap), the deepest
-penetrates ~1.4 mm of the 8 mm radius and no vertex centre comes closer than ~6.9 mm to a pad's surface (no
-tunnelling); the grasped vertex moves < 6 mm in the tool frame from closing to release (no slip out).
+penetrates ~1.4 mm of the 8 mm radius (up to 2.7 mm on D' scenes) and no vertex centre comes closer than ~6.9 mm
+to a pad's surface (no tunnelling); the grasped vertex moves < 6 mm in the tool frame from closing to release (no
+slip out).
 """
 
 from __future__ import annotations
