@@ -159,41 +159,6 @@ def run_contact(seeds: list[int], distribution: str, variant: dict) -> dict:
 # --------------------------------------------------------------------------------------------------------------
 # self-collision
 # --------------------------------------------------------------------------------------------------------------
-def layer_gap(env: FrankaTowelTask) -> tuple[float, float]:
-    """(smallest, median) signed height of the folded top layer above the bottom layer, metres.
-
-    Top layer: vertices ``(ix, iy)`` with ``iy > ix + 1`` (off the crease). For each, the bottom-layer triangles
-    (vertices with ``iy <= ix``) are searched for the one under it in the table plane; the height is measured along
-    the triangle normal (pointing up). Negative = the top vertex passed below the bottom layer."""
-    n = env.towel.count
-    g = env.towel.nodes(env.data).reshape(n, n, 3)
-    tris = []
-    for ix in range(n - 1):
-        for iy in range(n - 1):
-            if iy + 1 <= ix:  # the whole square below the crease line
-                a, b, c, e = g[ix, iy], g[ix + 1, iy], g[ix + 1, iy + 1], g[ix, iy + 1]
-                tris += [(a, b, c), (a, c, e)]
-    heights = []
-    for ix in range(n):
-        for iy in range(ix + 2, n):
-            p = g[ix, iy]
-            for a, b, c in tris:
-                v0, v1, v2 = b[:2] - a[:2], c[:2] - a[:2], p[:2] - a[:2]
-                den = v0[0] * v1[1] - v1[0] * v0[1]
-                if abs(den) < 1e-12:
-                    continue
-                u = (v2[0] * v1[1] - v1[0] * v2[1]) / den
-                w = (v0[0] * v2[1] - v2[0] * v0[1]) / den
-                if u >= 0 and w >= 0 and u + w <= 1:
-                    normal = np.cross(b - a, c - a)
-                    normal *= np.sign(normal[2]) / max(np.linalg.norm(normal), 1e-12)
-                    heights.append(float((p - a) @ normal))
-                    break
-    if not heights:
-        return float("nan"), float("nan")
-    return float(min(heights)), float(np.median(heights))
-
-
 def run_selfcollide(modes: list[str], seeds: list[int], grasp_mode: str, variant: dict) -> list[dict]:
     rows = []
     for mode in modes:
@@ -211,7 +176,7 @@ def run_selfcollide(modes: list[str], seeds: list[int], grasp_mode: str, variant
             cpu += time.process_time() - c0
             wall += time.perf_counter() - w0
             sim += steps / env.fps
-            results.append((env.failure_reason(), env.mirror_distance(), *layer_gap(env)))
+            results.append((env.failure_reason(), env.mirror_distance(), *env.layer_gap()))
         rows.append({"selfcollide": mode, "x_real_cpu": sim / cpu, "x_real_wall": sim / wall,
                      "success": sum(r[0] is None for r in results), "seeds": len(seeds),
                      "reasons": [r[0] for r in results], "mirror_m": [r[1] for r in results],
@@ -296,7 +261,7 @@ def run_generate(variants: dict[str, dict], grasp_mode: str, attempts: int, sour
                 s["reasons"][result.failure_detail or result.failure_reason] += 1
                 s["scales_failed"].append(round(env.towel.scale, 3))
         if (attempt + 1) % 10 == 0:
-            print(f"attempt {attempt + 1}: " + ", ".join(f"{n} {s['success']}/{s['attempts']}"
+            print(f"attempt {attempt + 1}: " + ", ".join(f"{n} {s['success']}/{s['attempts']} {s['cpu_s']:.0f} cpu-s"
                                                         for n, s in stats.items()), flush=True)
     for s in stats.values():
         s["cpu_s_per_attempt"] = s["cpu_s"] / max(s["attempts"], 1)

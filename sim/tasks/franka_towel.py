@@ -59,7 +59,7 @@ class FrankaTowelTask(FrankaTaskEnv):
     finger_settle_speed = 0.01
 
     def __init__(self, fold_threshold: float = 0.02, towel: TowelConfig | None = None,
-                 target_scale_range: tuple[float, float] = (0.85, 1.15), selfcollide: str | None = None,
+                 target_scale_range: tuple[float, float] = (0.85, 1.15), selfcollide: str | None = "auto",
                  physics: str = "fast", release_clearance: float = 0.02, **kwargs) -> None:
         if physics not in PHYSICS:
             raise ValueError(f"physics must be one of {sorted(PHYSICS)}, got {physics!r}")
@@ -135,6 +135,43 @@ class FrankaTowelTask(FrankaTaskEnv):
         nodes = self.towel.nodes(self.data)
         return float(np.linalg.norm(nodes[self.mirror_pairs[:, 0]] - nodes[self.mirror_pairs[:, 1]], axis=1).mean())
 
+    def layer_gap(self) -> tuple[float, float]:
+        """(smallest, median) height of the folded top layer above the bottom layer, metres (nan when no top vertex
+        lies over the bottom layer).
+
+        Top layer: vertices ``(ix, iy)`` with ``iy >= ix + 2`` (off the crease). Each is located over a
+        bottom-layer triangle (grid squares with ``iy + 1 <= ix``, split along MuJoCo's diagonal) in the table plane
+        and its height is measured along that triangle's upward normal between vertex centres. Negative = the top
+        layer passed through the bottom one; ~0 = the layers lie in one plane (no self-collision); ~``2 * radius``
+        = resting on each other."""
+        n = self.towel.count
+        g = self.towel.nodes(self.data).reshape(n, n, 3)
+        tris = []
+        for ix in range(n - 1):
+            for iy in range(ix):
+                a, b, c, e = g[ix, iy], g[ix + 1, iy], g[ix + 1, iy + 1], g[ix, iy + 1]
+                tris += [(a, b, c), (a, c, e)]
+        tri = np.array(tris)  # (T, 3 corners, 3)
+        v0, v1 = tri[:, 1, :2] - tri[:, 0, :2], tri[:, 2, :2] - tri[:, 0, :2]
+        den = v0[:, 0] * v1[:, 1] - v1[:, 0] * v0[:, 1]
+        normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        normal *= (np.sign(normal[:, 2]) / np.maximum(np.linalg.norm(normal, axis=1), 1e-12))[:, None]
+        heights = []
+        for ix in range(n):
+            for iy in range(ix + 2, n):
+                p = g[ix, iy]
+                v2 = p[:2] - tri[:, 0, :2]
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    u = (v2[:, 0] * v1[:, 1] - v1[:, 0] * v2[:, 1]) / den
+                    w = (v0[:, 0] * v2[:, 1] - v2[:, 0] * v0[:, 1]) / den
+                hit = np.flatnonzero((u >= 0) & (w >= 0) & (u + w <= 1))
+                if len(hit):
+                    t = hit[0]
+                    heights.append(float((p - tri[t, 0]) @ normal[t]))
+        if not heights:
+            return float("nan"), float("nan")
+        return float(min(heights)), float(np.median(heights))
+
     def pad_clearance(self) -> float:
         """Smallest distance between the towel surface (vertex spheres of the flex ``radius``) and the finger pad
         boxes (the finger geoms that touch the towel in pinch mode), metres; negative when a vertex is inside."""
@@ -207,9 +244,17 @@ class FrankaTowelTask(FrankaTaskEnv):
     arc_height_ratio = 0.4
     #: drop point beyond corner 90 along the diagonal, metres (the corner springs back ~2 cm on release)
     overshoot = 0.065
+    #: control steps (1/20 s) of the demonstrator's phases: to 8 cm above the corner, down to it, retract 15 cm
+    #: after the release, hold
+    approach_steps = 16
+    descend_steps = 10
+    retract_steps = 8
+    hold_steps = 4
+    #: arc and overshoot when the fold lands on a layer (self-collision) or is pinched
+    layered_arc_height_ratio = 0.3
+    layered_overshoot = 0.03
+    #: tool height above the grasped corner vertex when pinching, metres
     pinch_lift = 0.0
-    pinch_arc_height_ratio = 0.3
-    pinch_overshoot = 0.03
     pinch_close_steps = 12
     pinch_release_steps = 6
 
@@ -239,16 +284,20 @@ class FrankaTowelTask(FrankaTaskEnv):
         diag = (b[:2] - a[:2]) / np.linalg.norm(b[:2] - a[:2])
         yaw = float(np.arctan2(diag[1], diag[0])) + rng.uniform(-0.05, 0.05)  # fingers across the diagonal
         if self.grasp_mode == "pinch":
-            lift, ratio, overshoot = self.pinch_lift, self.pinch_arc_height_ratio, self.pinch_overshoot
-            close, release = self.pinch_close_steps, self.pinch_release_steps
+            lift, close, release = self.pinch_lift, self.pinch_close_steps, self.pinch_release_steps
         else:
-            lift, ratio, overshoot, close, release = 0.004, self.arc_height_ratio, self.overshoot, 4, 6
+            lift, close, release = 0.004, 4, 6
+        if self.grasp_mode == "attach" and self.towel.config.selfcollide == "none":
+            ratio, overshoot = self.arc_height_ratio, self.overshoot
+        else:
+            ratio, overshoot = self.layered_arc_height_ratio, self.layered_overshoot
         z0 = a[2] + lift
         dest = b[:2] + overshoot * diag
         dist = float(np.linalg.norm(dest - a[:2]))
         point = lambda xy, z: down_pose(np.array([xy[0], xy[1], z]), yaw)  # noqa: E731
 
-        segs = [Segment(point(a[:2], z0 + 0.08), 0.0, 22), Segment(point(a[:2], z0), 0.0, 14),
+        segs = [Segment(point(a[:2], z0 + 0.08), 0.0, self.approach_steps),
+                Segment(point(a[:2], z0), 0.0, self.descend_steps),
                 Segment(point(a[:2], z0), 1.0, close)]
         n_arc = 50
         for k in range(1, n_arc + 1):
@@ -257,5 +306,5 @@ class FrankaTowelTask(FrankaTaskEnv):
             z = z0 + ratio * dist * np.sin(np.pi * u) + 0.015 * u
             segs.append(Segment(point(xy, z), 1.0, 1))
         segs += [Segment(point(dest, z0 + 0.006), 1.0, 8), Segment(point(dest, z0 + 0.006), 0.0, release),
-                 Segment(point(dest, 0.16), 0.0, 14), Segment(point(dest, 0.16), 0.0, 12)]
+                 Segment(point(dest, 0.16), 0.0, self.retract_steps), Segment(point(dest, 0.16), 0.0, self.hold_steps)]
         return self.waypoint_script(segs)
