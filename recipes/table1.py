@@ -10,7 +10,8 @@ Every (data, policy) cell is ``recipes/train_eval.py``'s protocol (seeds, all ch
 Writes ``table1.json`` (every run's results: every (seed, step, rollout)) and ``table1.md`` (each seed's best
 checkpoint with a 95% Wilson interval, the max over seeds as in the paper's caption, mean ± std) in ``--output``,
 and a bar chart to ``--plot`` (default ``<output>/table1.png``). ``--source-episodes`` evaluates the source-only
-runs on fewer rollouts (they fail, and failed franka rollouts run to the step limit: the expensive ones).
+runs on fewer rollouts (they fail, and failed franka rollouts run to the step limit: the expensive ones), and
+``--source-steps`` trains them for fewer steps (one demo: thousands of passes over it either way).
 """
 
 from __future__ import annotations
@@ -44,6 +45,8 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--policies", nargs="+", default=["bc_rnn_gmm", "diffusion"])
     p.add_argument("--source-episodes", type=int, default=None,
                    help="rollouts per checkpoint for the source-only runs (default: --n-episodes)")
+    p.add_argument("--source-steps", type=int, default=None,
+                   help="optimizer steps for the source-only runs (default: --steps); also their only checkpoint")
     p.add_argument("--output", required=True)
     p.add_argument("--plot", default=None, help="bar chart PNG (default <output>/table1.png)")
     add_common_args(p)
@@ -57,6 +60,8 @@ def main(argv: list[str] | None = None) -> dict:
             kwargs = spec_kwargs(args)
             if data_name == "source" and args.source_episodes:
                 kwargs["n_episodes"] = args.source_episodes
+            if data_name == "source" and args.source_steps:
+                kwargs["steps"] = kwargs["eval_freq"] = args.source_steps
             train_spec, eval_spec = make_specs(root, args.task, policy, args.profile, **kwargs)
             if args.dry_run:
                 print(" ".join(train_command(train_spec, args.seeds[0], out / data_name / policy / "seed0")))

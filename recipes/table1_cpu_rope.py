@@ -1,47 +1,85 @@
-"""CPU Table 1 for franka_rope as run for docs/benchmarks.md: BC-RNN-GMM (tiny preset) on the source demo vs on the
-generated data, one seed, 20 D' rollouts per checkpoint.
+"""Table 1 / Table 2 data and runs for franka_rope on CPU in one command (the numbers in the policies section of
+``docs/benchmarks.md``).
 
-Expects ``outputs/table1/rope_source`` (``softmimicgen record-source --task=franka_rope --num_demos=1 --cameras=false``)
-and ``outputs/table1/rope_generated`` (``softmimicgen generate ... --num_demos=200 --cameras=false``).
-Usage: ``OMP_NUM_THREADS=1 python recipes/table1_cpu_rope.py x 0`` (steps per data set below; seeds after the x).
+1. ``softmimicgen record-source --task=franka_rope --num_demos=1 --seed=0 --cameras=false`` (the source demo),
+2. ``softmimicgen generate --task=franka_rope --num_demos=N --workers=1 --cameras=false --seed=0`` (N generated
+   demos; the first n of them are the Table 2 subsets, the same demos whatever N),
+3. ``recipes/table1.py``: BC-RNN-GMM tiny (LSTM 2x64, batch 32) with a cosine learning-rate schedule on the
+   source demo vs on the generated demos, 3 seeds, every checkpoint on D' seeds 100000 + i.
+
+Steps 1-2 are skipped when their outputs exist. Usage::
+
+    MENAGERIE_ROOT=... OMP_NUM_THREADS=1 nice -n 10 .venv/bin/python recipes/table1_cpu_rope.py \
+        [--out outputs/pol] [--demos 200] [--steps 10000] [--eval-freq 10000] [--n-episodes 50] \
+        [--source-episodes 20] [--source-steps 2000] [--seeds 0 1 2] [--schedule cosine] [--table2 50 100]
+
+``--table2 50 100`` also runs Table 2 (``recipes/table2.py``) on the first 50 / 100 demos with the same settings
+(the N-demo cell is the Table 1 run).
 """
+
+from __future__ import annotations
+
+import argparse
 import json
-import shutil
+import os
+import subprocess
 import sys
-import time
 from pathlib import Path
 
-from lerobot.datasets.lerobot_dataset import LeRobotDataset
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("MUJOCO_GL", "egl")
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
 
-from softmimicgen.datasets import strip_datagen
-from softmimicgen.training import make_specs, markdown_table, run_seeds
+import table1  # noqa: E402
+import table2  # noqa: E402
 
-OUT = Path("outputs/table1")
-STEPS = {"source": 600, "generated": 1500}
-SEEDS = [int(s) for s in sys.argv[2].split(",")] if len(sys.argv) > 2 else [0]
 
-def slim(root: Path) -> Path:
-    """A copy without datagen.* columns (lerobot's per-item feature copies scale with the column count)."""
-    out = root.with_name(root.name + "_policy")
-    if not out.exists():
-        strip_datagen(root, out)
-    return out
+def cli(*args: str) -> None:
+    exe = Path(sys.executable).parent / "softmimicgen"
+    subprocess.run([str(exe), *args], check=True)
 
-summaries = {}
-for name, root in (("source (1 demo)", OUT / "rope_source"), ("generated", OUT / "rope_generated")):
-    while not root.exists():
-        time.sleep(10)
-    data = slim(root)
-    steps = STEPS[name.split()[0]]
-    tr, ev = make_specs(data, "franka_rope", "bc_rnn_gmm", "cpu", steps=steps, eval_freq=steps // 2, n_episodes=20,
-                        task_kwargs={"cameras": []})
-    tr.num_workers = 0
-    cell = OUT / "cells" / name.split()[0]
-    if cell.exists():
-        shutil.rmtree(cell)
-    t0 = time.time()
-    res = run_seeds(f"franka_rope / {name} / bc_rnn_gmm", tr, ev, cell, seeds=SEEDS)
-    episodes = LeRobotDataset(f"local/{data.name}", root=data, video_backend="pyav").meta.total_episodes
-    summaries[name] = {**res["summary"], "wall_s": time.time() - t0, "episodes": episodes}
-    (OUT / "table1.json").write_text(json.dumps(summaries, indent=2))
-print(markdown_table(summaries, title=f"Table 1, franka_rope, cpu profile, steps {STEPS}, seeds {SEEDS}"))
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", default="outputs/pol")
+    p.add_argument("--demos", type=int, default=200)
+    p.add_argument("--steps", type=int, default=10_000)
+    p.add_argument("--eval-freq", type=int, default=10_000)
+    p.add_argument("--n-episodes", type=int, default=50)
+    p.add_argument("--source-episodes", type=int, default=20)
+    p.add_argument("--source-steps", type=int, default=2000)
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--schedule", choices=["constant", "cosine"], default="cosine")
+    p.add_argument("--table2", type=int, nargs="*", default=[], help="Table 2 subsets besides --demos")
+    p.add_argument("--skip-table1", action="store_true")
+    args = p.parse_args(argv)
+    out = Path(args.out)
+    source, generated = out / "rope_source", out / f"rope_gen{args.demos}"
+    if not source.exists():
+        cli("record-source", "--task=franka_rope", f"--output={source}", "--num_demos=1", "--seed=0",
+            "--cameras=false")
+    if not generated.exists():
+        cli("generate", "--task=franka_rope", f"--source={source}", f"--output={generated}",
+            f"--num_demos={args.demos}", f"--max_attempts={3 * args.demos}", "--workers=1", "--cameras=false",
+            "--seed=0")
+    common = ["--profile", "cpu", "--steps", str(args.steps), "--eval-freq",
+              str(args.eval_freq), "--n-episodes", str(args.n_episodes), "--task-kwargs", json.dumps({"cameras": []}),
+              "--seeds", *map(str, args.seeds), "--set", f"optimizer_lr_schedule={args.schedule}"]
+    if not args.skip_table1:
+        table1.main(["--task", "franka_rope", "--source", str(source), "--generated", str(generated),
+                     "--policies", "bc_rnn_gmm", "--source-episodes", str(args.source_episodes),
+                     "--source-steps", str(args.source_steps),
+                     "--output", str(out / "table1_rope"), "--plot", "docs/images/table1_rope.png", *common])
+    if args.table2:
+        t1 = out / "table1_rope" / "generated" / "bc_rnn_gmm"
+        include = [f"{args.demos}={t1}"] if (t1 / "results.json").exists() else []
+        table2.main(["--task", "franka_rope", "--generated", str(generated), "--subsets", *map(str, args.table2),
+                     "--policy", "bc_rnn_gmm", "--output", str(out / "table2_rope"), "--plot",
+                     "docs/images/table2_rope.png", "--include", *include, *common])
+
+
+if __name__ == "__main__":
+    main()

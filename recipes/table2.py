@@ -74,12 +74,20 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--policy", choices=["bc_rnn_gmm", "diffusion"], default="bc_rnn_gmm")
     p.add_argument("--output", required=True)
     p.add_argument("--plot", default=None, help="success-vs-demos PNG (default <output>/table2.png)")
+    p.add_argument("--include", nargs="*", default=[], metavar="N=DIR",
+                   help="cells already run with the same protocol (e.g. the Table 1 generated-data run on all N "
+                   "demos): DIR/results.json from recipes/train_eval.py or table1.py")
     add_common_args(p)
     args = p.parse_args(argv)
     out = Path(args.output)
     total = dataset_info(args.generated)["total_episodes"]
     results: dict[int, dict] = {}
+    for item in args.include:
+        n, _, path = item.partition("=")
+        results[int(n)] = json.loads((Path(path) / "results.json").read_text())
     for n in args.subsets:
+        if n in results:
+            continue
         if n > total:
             print(f"skip subset {n}: {args.generated} has only {total} episodes")
             continue
@@ -98,7 +106,7 @@ def main(argv: list[str] | None = None) -> dict:
         (out / "table2.json").write_text(json.dumps({"results": {str(n): r for n, r in results.items()},
                                                      "profile": args.profile}, indent=2))
         title = f"Table 2 ({args.task}, {args.policy}, profile {args.profile}, seeds {args.seeds})"
-        md = markdown_table_ci({r["name"]: r for r in results.values()}, title=title)
+        md = markdown_table_ci({results[n]["name"]: results[n] for n in sorted(results)}, title=title)
         (out / "table2.md").write_text(md)
         if results:
             plot_vs_demos(results, Path(args.plot or out / "table2.png"), title)
