@@ -306,10 +306,12 @@ def main(argv: list[str] | None = None) -> int:
                 episodes: dict[str, list[bool]] = {}
                 eval_s: list[float] = []
 
-                def on_ckpt(step, policy, pre, post, episodes=episodes, eval_s=eval_s):
+                def on_ckpt(step, policy, pre, post, episodes=episodes, eval_s=eval_s, name=name, seed=seed):
                     t0 = time.time()
                     episodes[str(step)] = evaluate(copy.deepcopy(policy), pre, post, env, args.eval_episodes)
                     eval_s.append(time.time() - t0)
+                    print(f"  {name} seed {seed} step {step}: {sum(episodes[str(step)])}/{args.eval_episodes} "
+                          f"({eval_s[-1]:.0f} s)", flush=True)
 
                 _, _, _, losses, rate = train_policy(sources(w_sim, w_real), args.steps, seed, args.batch_size, keys,
                                                      args.loader, checkpoints, on_ckpt, args.preset, **overrides)
