@@ -99,10 +99,10 @@ def _rt(steps: int, seconds: float, fps: int = 20) -> float:
     return steps / fps / seconds if seconds > 0 else float("nan")
 
 
-def demo_section(n: int) -> dict:
+def demo_section(n: int, dists: tuple[str, ...] = ("source", "target")) -> dict:
     env = make_task(TASK, cameras=())
     out: dict = {"load_before": _load()}
-    for dist in ("source", "target"):
+    for dist in dists:
         runs = [run_demo(env, s, dist) for s in range(n)]
         steps, wall, cpu = (sum(r[k] for r in runs) for k in ("steps", "wall_s", "cpu_s"))
         out[dist] = {"success": sum(r["success"] for r in runs), "seeds": n,
@@ -195,7 +195,8 @@ def generation_section(args, source: Path) -> dict:
         shutil.rmtree(work_dir(dest), ignore_errors=True)
         cfg = GenerationConfig(task=TASK, mode=mode, seed=args.seed, cameras=False)
         run = RunConfig(str(source), str(dest), cfg, num_demos=args.attempts, max_attempts=args.attempts,
-                        workers=1, overwrite=True, show_progress=False, keep_work=True)
+                        workers=1, overwrite=True, show_progress=False, keep_work=True,
+                        time_limit_s=args.time_limit_min * 60 if args.time_limit_min else None)
         load = _load()
         t0 = time.perf_counter()
         try:
@@ -217,6 +218,7 @@ def generation_section(args, source: Path) -> dict:
                      "dataset_check": check, "wall_s": wall, "load": load,
                      "successes_per_core_hour": stats.get("successes_per_core_hour"),
                      "registration_fraction": stats.get("registration_fraction")}
+        (Path(args.output) / f"partial_{mode}.json").write_text(json.dumps(out[mode], indent=1, default=str))
         print(f"generation {mode}: {out[mode]['success']}/{len(records)}, failures {dict(split)}, "
               f"violations {len(violations)}, dataset {check}, wall {wall:.0f} s, load {load}", flush=True)
         print(f"  reasons: {dict(reasons)}", flush=True)
@@ -234,13 +236,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--demo_seeds", type=int, default=20)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--skip_demo", action="store_true")
+    p.add_argument("--demo_dists", default="source,target", help="distributions of the scripted-demo check")
+    p.add_argument("--time_limit_min", type=float, default=None, help="wall-clock limit per generation mode")
     p.add_argument("--keep", action="store_true", help="keep the generated datasets")
     p.add_argument("--output", default="outputs/bench_yam_bag")
     args = p.parse_args(argv)
     Path(args.output).mkdir(parents=True, exist_ok=True)
     result: dict = {"args": vars(args)}
     if not args.skip_demo:
-        result["demo"] = demo_section(args.demo_seeds)
+        result["demo"] = demo_section(args.demo_seeds, tuple(args.demo_dists.split(",")))
     if args.attempts > 0:
         source = Path(args.output) / "source"
         rec = record_source(TASK, source, num_demos=args.sources, seed=args.seed, cameras=False, overwrite=True,
