@@ -15,15 +15,17 @@ it from the *near* wall (``-y``, the side a hand pulls open) to the *far* wall (
   back); the other ``(rows - 1) * perimeter - (nx + 1)`` vertices (53) are free point masses with three slide joints
   each, in the base frame.
 * **Elasticity**: edge-length equality constraints (stiff: solref 5 ms) hold the cloth against stretching;
-  ``elastic2d="bend"`` adds bending stiffness (Young ``young`` Pa, Poisson 0.3, thickness ``thickness``): a
-  1 MPa, 1 mm wall is about as stiff as thin paper - the walls stand when upright but a wall leaning inwards by more
-  than ~30 deg collapses under gravity (a half-closed or closed opening), and a wall pulled up by its rim stays where
-  the hand holds it. Needs ``integrator="discrete"``.
-* **Collision**: flex radius 3 mm, flex contacts with the table and rigid objects (the banana rests on the walls
-  and the floor); **no self-collision** (``selfcollide="none"``: on, a collapsing bag ran ~2-4x slower; the folded
-  near wall may then rest inside the far wall's plane).
+  ``elastic2d="bend"`` adds bending stiffness (Young ``young`` = 0.5 MPa, Poisson 0.3, thickness 1 mm, Rayleigh
+  damping 0.1 s; about as stiff as thin paper). Such a wall cannot hold itself up: upright it slowly tips outwards
+  (over more than 1 s), leaning in by 25-35 deg it settles half closed (mouth ~6.4 cm of 11, rim 8.7 cm high), by
+  60-80 deg it folds flat into the bag (rim 1.5-4 cm high); a wall held by its rim stays where the hand holds it.
+  Needs ``integrator="discrete"``.
+* **Collision**: flex radius 3 mm, flex contacts with the table and rigid objects (the banana rests on the floor
+  plate and against the walls); **no self-collision** (``selfcollide="none"``: on, the bag alone collapsing ran
+  1.3-4x slower; a folded wall may then rest inside another wall's plane).
 
-Cost (measured, ``benchmarks/yam_bag.py``): see the task module ``sim/tasks/yam_bag.py``.
+Cost: 53 free vertices = 159 of the ``yam_bag`` scene's 187 dofs; measured with ``benchmarks/yam_bag.py`` (the
+scene with and without the bag replaying the same actions; numbers in ``docs/benchmarks.md``).
 """
 
 from __future__ import annotations
