@@ -45,42 +45,119 @@ class InlineExecutor:
         pass
 
 
-def watch_parent(parent_pid: int, period_s: float = 1.0) -> None:
-    """Exit this process as soon as ``parent_pid`` is gone (a killed coordinator must not leave workers writing).
+def _proc_stat(pid: int) -> tuple[str, str] | None:
+    """(state, start time in clock ticks) of a process from ``/proc`` (Linux), None when it does not exist."""
+    try:
+        fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()  # noqa: SIM115 - one short read
+    except (FileNotFoundError, ProcessLookupError):
+        return None
+    return fields[0], fields[19]
 
-    Runs a daemon thread that polls the parent pid; ``os._exit`` skips cleanup on purpose: whatever the worker was
-    writing stays a ``.partial`` shard that the next run discards.
+
+def process_alive(pid: int, start: str | None = None) -> bool:
+    """Whether ``pid`` still runs (not a zombie) and, given its start time from :func:`_proc_stat`, is still the
+    same process (pids are reused). Without ``/proc``: whether a signal can be sent to it."""
+    if os.path.isdir("/proc/self"):
+        stat = _proc_stat(pid)
+        return stat is not None and stat[0] not in ("Z", "X") and (start is None or stat[1] == start)
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def watch_parent(parent_pid: int, period_s: float = 1.0) -> None:
+    """Exit this process as soon as the coordinator ``parent_pid`` is gone (a killed coordinator must not leave
+    workers writing).
+
+    Runs a daemon thread that polls: a spawned worker is the coordinator's child (its parent pid changes when the
+    coordinator dies); a worker forked by the fork server is the server's child, and the server only exits once
+    all its children have, so that worker checks the coordinator itself (:func:`process_alive`). ``os._exit``
+    skips cleanup on purpose: whatever the worker was writing stays a ``.partial`` shard that the next run
+    discards.
     """
     import threading
     import time
 
+    stat = _proc_stat(parent_pid) if os.path.isdir("/proc/self") else None
+    start = stat[1] if stat is not None else None
+
     def watch() -> None:
         while True:
             time.sleep(period_s)
-            if os.getppid() != parent_pid:
+            if os.getppid() != parent_pid and not process_alive(parent_pid, start):
                 os._exit(3)
 
     threading.Thread(target=watch, name="watch-parent", daemon=True).start()
 
 
-def _init_worker(env: dict[str, str], parent_pid: int) -> None:
+#: this worker process's progress queue and stop event (set by :func:`_init_worker`)
+_CHANNELS: dict[str, Any] = {}
+
+
+class _Channel:
+    """Stands for the pool's progress queue or stop event in a job's arguments: multiprocessing queues and events
+    cross into workers only at process start, so the worker substitutes its own copy (:func:`_run_with_channels`)."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+
+
+def _init_worker(env: dict[str, str], parent_pid: int, progress: Any = None, stop: Any = None) -> None:
     os.environ.update(env)
+    _CHANNELS.update(progress=progress, stop=stop)
     watch_parent(parent_pid)
 
 
+#: modules the fork server imports once before forking the workers (so no worker pays for torch / LeRobot / MuJoCo
+#: imports again); imported in a fresh interpreter that never touches MuJoCo rendering or torch threads
+PRELOAD = ("softmimicgen.run", "softmimicgen.sim.task", "mink", "lerobot.datasets.lerobot_dataset",
+           "lerobot.datasets.aggregate", "lerobot.datasets.dataset_tools")
+
+
+def worker_context() -> mp.context.BaseContext:
+    """The multiprocessing context of local workers: ``forkserver`` with :data:`PRELOAD` where the platform has
+    it (Linux, macOS), else ``spawn``. Both start every worker from a clean interpreter state (no inherited
+    MuJoCo/GL state, unlike ``fork``)."""
+    if "forkserver" not in mp.get_all_start_methods():
+        return mp.get_context("spawn")
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload(list(PRELOAD))
+    return ctx
+
+
+def _run_with_channels(fn: Callable[..., Any], args: tuple[Any, ...]) -> Any:
+    return fn(*(_CHANNELS[a.name] if isinstance(a, _Channel) else a for a in args))
+
+
 class LocalProcessExecutor:
-    """A pool of ``workers`` spawned processes (spawn: no inherited MuJoCo/GL state, same behaviour on every OS)."""
+    """A pool of ``workers`` processes from :func:`worker_context` (a preloading fork server, or spawn).
+
+    :meth:`channels` gives a progress queue and a stop event that reach the workers at their start (no manager
+    process); pass them as job arguments like any other.
+    """
 
     def __init__(self, workers: int) -> None:
         if workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
         self.workers = workers
-        os.environ.update(WORKER_ENV)  # spawned children inherit it before importing numpy
-        self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
-                                         initializer=_init_worker, initargs=(WORKER_ENV, os.getpid()))
+        os.environ.update(WORKER_ENV)  # the fork server / spawned children inherit it before importing numpy
+        ctx = worker_context()
+        self._progress, self._stop = ctx.Queue(), ctx.Event()
+        self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
+                                         initargs=(WORKER_ENV, os.getpid(), self._progress, self._stop))
+
+    def channels(self) -> tuple[Any, Any, None]:
+        """(progress queue, stop event, None): workers ``put`` per finished attempt and check the event."""
+        return self._progress, self._stop, None
 
     def submit(self, fn: Callable[..., Any], *args: Any) -> Future:
-        return self._pool.submit(fn, *args)
+        marked = tuple(_Channel("progress") if a is self._progress else _Channel("stop") if a is self._stop else a
+                       for a in args)
+        return self._pool.submit(_run_with_channels, fn, marked)
 
     def shutdown(self, cancel: bool = False, drop_queued: bool = False) -> None:
         """Stop the pool. ``cancel`` drops queued jobs and terminates running ones (Ctrl-C: their shards stay
@@ -95,6 +172,9 @@ class LocalProcessExecutor:
         self._pool.shutdown(wait=True, cancel_futures=cancel or drop_queued)
         for proc in procs:
             proc.join(timeout=5)
+        for q in (self._progress,):
+            q.close()
+            q.join_thread()
 
 
 #: executor names for ``generate --executor``

@@ -496,7 +496,7 @@ def run_attempt(env, library: SourceLibrary, config: GenerationConfig, attempt: 
     seed = attempt_seed(config.seed, attempt)
     registrar = registrar or Registrar(config)
     rng = np.random.default_rng([seed, 1])  # attempt randomness: offsets, selection, noise, point clouds
-    env.reset(seed, config.distribution)
+    obs = env.reset(seed, config.distribution)
     spec: TaskSpec = env.task_spec
     states: dict[str, _ArmState] = {}
     for arm in env.arms:
@@ -532,9 +532,10 @@ def run_attempt(env, library: SourceLibrary, config: GenerationConfig, attempt: 
                 targets[arm], grippers[arm] = st.last_target, st.last_gripper
             action = env.target_to_action(targets, grippers)
             if frames is not None:
-                frames.append(make_frame(env, action, seed))
+                # the observation the last reset/step returned: planning since then only observed the scene
+                frames.append(make_frame(env, action, seed, observation=obs if isinstance(obs, dict) else None))
             t0 = time.perf_counter()
-            env.step(action)
+            obs = env.step(action)
             sim_s += time.perf_counter() - t0
             steps += 1
             for st in states.values():

@@ -13,9 +13,13 @@ from tqdm import tqdm
 from softmimicgen.datasets import DatasetWriter, datagen_frame, dataset_features, env_sidecar
 
 
-def make_frame(env, action: np.ndarray, scene_seed: int, with_datagen: bool = True) -> dict[str, Any]:
-    """One dataset frame: the observation *before* ``action`` is applied, the action and the datagen features."""
-    frame = dict(env.observation())
+def make_frame(env, action: np.ndarray, scene_seed: int, with_datagen: bool = True,
+               observation: dict[str, Any] | None = None) -> dict[str, Any]:
+    """One dataset frame: the observation *before* ``action`` is applied, the action and the datagen features.
+
+    ``observation``: that observation if the caller has it already (what the last ``reset``/``step`` returned, with
+    the state unchanged since), so cameras are not rendered twice per step."""
+    frame = dict(env.observation() if observation is None else observation)
     frame["action"] = np.asarray(action, np.float32)
     if with_datagen:
         targets, grippers = env.action_to_target(action)

@@ -53,7 +53,7 @@ from softmimicgen.datasets import (
     read_sidecar,
     write_json_atomic,
 )
-from softmimicgen.executors import make_executor
+from softmimicgen.executors import InlineExecutor, LocalProcessExecutor, make_executor
 from softmimicgen.generator import Registrar, run_attempt
 from softmimicgen.stats import compute_stats, format_summary, plot_stats
 
@@ -145,19 +145,61 @@ _CONTEXT: dict[str, Any] = {}
 
 def _worker_context(job: ShardJob):
     """The env, source library and registrar of this process, built once per (config, source)."""
-    key = (job.generation.hash(), job.source)
+    return prepare_context(job.generation, job.source)
+
+
+def prepare_context(cfg: GenerationConfig, source: str):
+    """Build (once per config and source, in this process) the run's env, source library and registrar, checking
+    them as :func:`validate_run` does (one-line ``ValueError`` subclasses). ``source``: its resolved path.
+
+    The run validates its task and source here, in the worker that will run its first shard (or in this process
+    for ``workers=0``), so the scene is compiled once per process instead of once more for a probe.
+    """
+    key = (cfg.hash(), source)
     if _CONTEXT.get("key") != key:
         from softmimicgen.recording import camera_kwargs
-        from softmimicgen.sim.registry import make_task
-        from softmimicgen.source import load_source
 
-        if "env" in _CONTEXT:
-            _CONTEXT["env"].close()
-        cfg = job.generation
-        env = make_task(cfg.task, **camera_kwargs(cfg.cameras, cfg.image_size), **cfg.env_kwargs())
-        library = load_source(job.source, cfg.task, env.task_spec)
+        old = _CONTEXT.pop("env", None)
+        _CONTEXT.clear()
+        if old is not None:
+            old.close()
+        env, library = _probe(cfg, source, camera_kwargs(cfg.cameras, cfg.image_size))
+        try:
+            check_source_values(library)
+        except BaseException:
+            env.close()
+            raise
         _CONTEXT.update(key=key, env=env, library=library, registrar=Registrar(cfg))
     return _CONTEXT["env"], _CONTEXT["library"], _CONTEXT["registrar"]
+
+
+def _prepare_worker(cfg: GenerationConfig, source: str) -> None:
+    """:func:`prepare_context` as a job for a worker process (the env stays there; nothing comes back)."""
+    prepare_context(cfg, source)
+
+
+def _probe(cfg: GenerationConfig, source: str, cameras: dict[str, Any]):
+    """The task env of ``cfg`` (camera arguments ``cameras``) and the source library read against its task spec;
+    one-line errors naming the flag when the task rejects its settings."""
+    from softmimicgen.sim.registry import make_task
+    from softmimicgen.source import load_source
+
+    try:
+        env = make_task(cfg.task, **cameras, **cfg.env_kwargs())
+    except TypeError as e:
+        try:  # which flag: --task_kwargs, or a setting the task has no counterpart for
+            make_task(cfg.task, cameras=(), **cfg.task_kwargs).close()
+        except TypeError as e2:
+            raise ConfigError(f"--task_kwargs rejected by task {cfg.task!r}: {e2}") from e2
+        if cfg.action_space != "eef":
+            raise ConfigError(f"--action_space={cfg.action_space}: task {cfg.task!r} has no joint action space") from e
+        raise ConfigError(f"task {cfg.task!r} rejected its settings: {e}") from e
+    try:
+        library = load_source(source, cfg.task, env.task_spec)
+    except BaseException:
+        env.close()
+        raise
+    return env, library
 
 
 def shard_name(index: int) -> str:
@@ -393,18 +435,13 @@ def effective_workers(run: RunConfig, shards_left: int) -> tuple[int, str | None
 
 
 def validate_run(run: RunConfig) -> None:
-    """Everything that can be checked before a file is touched or a worker started (one-line errors)."""
+    """Everything that can be checked before a file is touched or a worker started (one-line errors): the
+    settings (:func:`check_run`) and a probe of the task with the source."""
     from softmimicgen.sim.registry import make_task
     from softmimicgen.source import load_source
 
-    run.validate()
+    check_run(run)
     cfg = run.generation
-    cfg.validate()
-    outputs = run.outputs()
-    check_no_overlap({"--source": run.source, **{f"input {p}": p for p in run.inputs}}, outputs)
-    for name in ("--output", "--output's work directory"):
-        check_output_location(outputs[name], flag=name)
-    check_task_kwargs(cfg.task, cfg.task_kwargs)
     try:
         probe = make_task(cfg.task, cameras=(), **cfg.task_kwargs)
     except TypeError as e:
@@ -422,6 +459,18 @@ def validate_run(run: RunConfig) -> None:
     check_source_values(library)
 
 
+def check_run(run: RunConfig) -> None:
+    """The checks of :func:`validate_run` that need no task env: flags, paths, ``--task_kwargs`` names."""
+    run.validate()
+    cfg = run.generation
+    cfg.validate()
+    outputs = run.outputs()
+    check_no_overlap({"--source": run.source, **{f"input {p}": p for p in run.inputs}}, outputs)
+    for name in ("--output", "--output's work directory"):
+        check_output_location(outputs[name], flag=name)
+    check_task_kwargs(cfg.task, cfg.task_kwargs)
+
+
 def resolve_source_grasp_mode(run: RunConfig) -> GenerationConfig:
     """``run.generation`` with the grasp mode the source was recorded with (one-line refusal for another mode)."""
     from softmimicgen.config import resolve_grasp_mode
@@ -436,28 +485,69 @@ def generate(run: RunConfig) -> dict[str, Any]:
     Raises ``ValueError`` subclasses for bad input (before anything is written), :class:`AlreadyComplete` when the
     output already holds this command's dataset, :class:`GenerationError` for a run that started but could not
     produce a dataset (nothing succeeded, disk full, ...).
+
+    Order (what keeps a run's fixed cost low): the settings are checked here; then the executor starts and the
+    task env + source are built and checked once, where the first shard will run (a local worker, or this process
+    for ``workers=0`` and for runs that can only use one worker); only then is the work directory touched. With
+    the local pool, merging the shards and writing the reports also run in a worker, which has the dataset
+    libraries loaded already (this process never imports torch).
     """
-    validate_run(run)
+    check_run(run)
     run = replace(run, generation=resolve_source_grasp_mode(run))  # the source's grasp mode; another is refused
     cfg = run.generation
-    work, done, lock = prepare_work(run)
+    source = str(Path(run.source).resolve())
+    output = Path(run.output)
+    if output.exists() and not run.overwrite:  # answered before any worker starts (prepare_work checks again)
+        if _completed_stats(run) is None:
+            raise DatasetError(f"output {output} already exists (pass --overwrite to replace it)")
+        prepare_work(run)[2].close()  # raises AlreadyComplete (removing a finished run's leftover work directory)
+    executor = None
+    if run.executor != "local":
+        validate_run(run)  # Ray: probe here (its workers may be on other machines); started after prepare_work
+    else:
+        workers, _ = effective_workers(run, run.num_shards)
+        if workers == 1:
+            workers = 0  # one shard at a time either way: run it here, without a worker process's start-up
+        executor = make_executor(workers, run.executor, run.ray_address)
+        try:
+            if workers == 0:
+                prepare_context(cfg, source)
+            else:  # every worker builds and checks the env it will use (in parallel, while this one waits)
+                for fut in [executor.submit(_prepare_worker, cfg, source) for _ in range(workers)]:
+                    fut.result()
+        except BaseException:
+            executor.shutdown(cancel=True)
+            raise
     try:
-        return _generate_locked(run, cfg, work, done)
+        work, done, lock = prepare_work(run)
+    except BaseException:
+        if executor is not None:
+            executor.shutdown(cancel=True)
+        raise
+    try:
+        return _generate_locked(run, cfg, work, done, executor)
     finally:
         lock.close()
 
 
-def _generate_locked(run: RunConfig, cfg: GenerationConfig, work: Path, done: dict[int, dict[str, Any]]):
+def _generate_locked(run: RunConfig, cfg: GenerationConfig, work: Path, done: dict[int, dict[str, Any]],
+                     executor=None) -> dict[str, Any]:
+    """The run under its lock; ``executor`` already started (local) or None (started here: Ray)."""
     num_shards = run.num_shards
     for index in [i for i, rec in done.items() if len(rec["attempts"]) != _shard_len(run, i)]:
         _discard_shard(work, index, done)  # cut short by an earlier, smaller --max_attempts: redo it whole
     workers, note = effective_workers(run, max(1, num_shards - len(done)))
     if note:
         print(note, file=sys.stderr)
+    if executor is None:
+        executor = make_executor(workers, run.executor, run.ray_address)
+    elif isinstance(executor, InlineExecutor):
+        workers = min(workers, 1)
+    else:
+        executor.workers = min(executor.workers, max(workers, 1))  # a resume may have fewer shards left
     clock = _RunClock(work)
-    executor = make_executor(workers, run.executor, run.ray_address)
-    # Ray brings its own progress queue / stop event (an actor); the local pool uses a manager
-    progress_q, stop, manager = executor.channels() if hasattr(executor, "channels") else _progress_queue(workers)
+    # the local pool and Ray bring their progress queue / stop event; inline runs use a plain queue
+    progress_q, stop, manager = executor.channels() if hasattr(executor, "channels") else _progress_queue(0)
     pending: dict[Future, int] = {}
     attempts_done = sum(len(r["attempts"]) for r in done.values())
     succ_done = sum(r["num_success"] for r in done.values())
@@ -465,7 +555,7 @@ def _generate_locked(run: RunConfig, cfg: GenerationConfig, work: Path, done: di
                unit="attempt", disable=not run.show_progress)
     bar.set_postfix(success=succ_done)
     next_shard = 0
-    interrupted = False
+    interrupted = finished_loop = False
     try:
         while True:
             k, succ = _prefix(done, num_shards)
@@ -495,6 +585,7 @@ def _generate_locked(run: RunConfig, cfg: GenerationConfig, work: Path, done: di
                 clock.save()
             if new_attempts:
                 bar.set_postfix(success=succ_done, rate=f"{succ_done / max(bar.n, 1):.0%}")
+        finished_loop = True
     except KeyboardInterrupt:
         interrupted = True
         raise
@@ -502,17 +593,30 @@ def _generate_locked(run: RunConfig, cfg: GenerationConfig, work: Path, done: di
         bar.close()
         if pending and not interrupted:
             stop.set()  # enough successes (or a failure): running shards stop after their current attempt
-        executor.shutdown(cancel=interrupted, drop_queued=bool(pending))
-        if manager is not None:
-            manager.shutdown()
+        if not finished_loop:
+            _close(executor, manager, cancel=interrupted, drop_queued=bool(pending))
         clock.save()
     try:
-        return finish(run, work, done, num_shards, clock, workers)
+        for fut in pending:  # stopped shards: queued ones are dropped, running ones end after their attempt
+            fut.cancel()
+        wait(list(pending))
+        return finish(run, work, done, num_shards, clock, workers, executor=executor)
     except OSError as e:
         for path in (partial_path(Path(run.output)), partial_path(failures_dir(Path(run.output)))):
             shutil.rmtree(path, ignore_errors=True)
         raise GenerationError(f"merging the shards into {run.output} failed: {_os_error(e)}; the shards are kept in "
                               f"{work}: fix that and rerun the same command to finish") from e
+    except KeyboardInterrupt:
+        interrupted = True
+        raise
+    finally:
+        _close(executor, manager, cancel=interrupted, drop_queued=True)
+
+
+def _close(executor, manager, cancel: bool, drop_queued: bool) -> None:
+    executor.shutdown(cancel=cancel, drop_queued=drop_queued)
+    if manager is not None:
+        manager.shutdown()
 
 
 def _os_error(e: OSError) -> str:
@@ -586,20 +690,12 @@ def _lock_work(work: Path):
 
 
 def _progress_queue(workers: int):
-    """A queue the workers report each finished attempt on and a stop event they check between attempts
-    (Manager objects cross spawned processes), and the manager (None inline)."""
-    if workers == 0:
-        import threading
+    """For an executor without channels of its own (inline): a queue the shard reports each finished attempt on,
+    a stop event it checks between attempts, and no manager. (The local pool and Ray bring theirs.)"""
+    import threading
 
-        return queue.SimpleQueue(), threading.Event(), None
-    import multiprocessing as mp
-    from multiprocessing.managers import SyncManager
-
-    from softmimicgen.executors import watch_parent
-
-    manager = SyncManager(ctx=mp.get_context("spawn"))
-    manager.start(initializer=watch_parent, initargs=(os.getpid(),))
-    return manager.Queue(), manager.Event(), manager
+    del workers
+    return queue.SimpleQueue(), threading.Event(), None
 
 
 def _drain(q, bar) -> tuple[int, int]:
@@ -616,11 +712,15 @@ def _drain(q, bar) -> tuple[int, int]:
 
 
 def finish(run: RunConfig, work: Path, done: dict[int, dict[str, Any]], num_shards: int, clock: _RunClock,
-           workers: int) -> dict[str, Any]:
-    """Cut the contiguous prefix of shards at ``num_demos`` successes, merge, write stats and pictures."""
+           workers: int, executor=None) -> dict[str, Any]:
+    """Cut the contiguous prefix of shards at ``num_demos`` successes, merge, write stats and pictures.
+
+    The dataset work (:func:`write_outputs`) runs on ``executor`` when it is the local process pool (a worker has
+    the dataset libraries loaded), else in this process.
+    """
     k, _ = _prefix(done, num_shards)
     records: list[dict[str, Any]] = []
-    shards: list[Path] = []
+    shards: list[tuple[str, int | None]] = []  # (shard dataset, keep only its first n episodes / None: all)
     need = run.num_demos
     for i in range(k):
         rec = done[i]
@@ -629,15 +729,14 @@ def finish(run: RunConfig, work: Path, done: dict[int, dict[str, Any]], num_shar
             last = [j for j, a in enumerate(rec["attempts"]) if a["success"]][take - 1]
             records += rec["attempts"][: last + 1]
             if take:
-                shards.append(keep_first_episodes(work / "shards" / shard_name(i), take, work / "trim" / shard_name(i)))
+                shards.append((str(work / "shards" / shard_name(i)), take))
         else:
             records += rec["attempts"]
             if rec["has_dataset"]:
-                shards.append(work / "shards" / shard_name(i))
+                shards.append((str(work / "shards" / shard_name(i)), None))
         need -= take
         if need == 0:
             break
-    output = Path(run.output)
     this_s = clock.this_run_s()
     stats = compute_stats(records, clock.earlier_s + this_s, workers, {
         "task": run.generation.task, "mode": run.generation.mode, "config_hash": run.generation.hash(),
@@ -651,22 +750,53 @@ def finish(run: RunConfig, work: Path, done: dict[int, dict[str, Any]], num_shar
         write_json_atomic(work / "stats.json", stats)
         raise GenerationError(f"0 of {len(records)} attempts succeeded ({format_summary(stats).splitlines()[-1]}); "
                               f"stats in {work / 'stats.json'}")
-    sidecar = {**read_sidecar(shards[0]), "kind": "generated", "command": _command_identity(run)}
-
-    def add_reports(partial: Path) -> None:
-        write_json_atomic(partial / "stats.json", stats)
-        plot_stats(records, partial / "stats.png", title=f"{run.generation.task} [{run.generation.mode}]")
-        from softmimicgen.gallery import write_generation_gallery  # gallery.mp4 when the dataset has camera videos
-
-        write_generation_gallery(partial, run.source)
-
-    if run.save_failures:  # before the dataset: once <output> exists, the run is complete
-        fails = [work / "failures" / shard_name(i) for i in range(k) if (work / "failures" / shard_name(i)).exists()]
-        fail_out = failures_dir(output)
-        _remove(fail_out)
-        if fails:
-            merge_datasets(fails, fail_out, {**sidecar, "kind": "failed_attempts"})
-    merge_datasets(shards, output, sidecar, before_rename=add_reports)
+    fails = [str(work / "failures" / shard_name(i)) for i in range(k) if (work / "failures" / shard_name(i)).exists()] \
+        if run.save_failures else None
+    plan = OutputPlan(shards=shards, fails=fails, work=str(work), output=run.output,
+                      sidecar={**read_sidecar(shards[0][0]), "kind": "generated", "command": _command_identity(run)},
+                      stats=stats, records=records, title=f"{run.generation.task} [{run.generation.mode}]",
+                      source=run.source)
+    if isinstance(executor, LocalProcessExecutor):
+        executor.submit(write_outputs, plan).result()
+    else:
+        write_outputs(plan)
     if not run.keep_work:
         shutil.rmtree(work, ignore_errors=True)
     return stats
+
+
+@dataclass(frozen=True)
+class OutputPlan:
+    """What :func:`write_outputs` makes of a finished run's shards (plain data: it may run in a worker)."""
+
+    shards: list[tuple[str, int | None]]  # shard datasets in order, each with the episodes to keep (None: all)
+    fails: list[str] | None  # failed-attempt shards to merge (None: --save_failures off)
+    work: str
+    output: str
+    sidecar: dict[str, Any]
+    stats: dict[str, Any]
+    records: list[dict[str, Any]]
+    title: str
+    source: str
+
+
+def write_outputs(plan: OutputPlan) -> None:
+    """Trim, merge the shards into ``plan.output`` (failures first: once the output exists the run is complete),
+    with ``stats.json``, ``stats.png`` and the gallery added before the output's rename."""
+    work, output = Path(plan.work), Path(plan.output)
+    shards = [Path(p) if take is None else keep_first_episodes(Path(p), take, work / "trim" / Path(p).name)
+              for p, take in plan.shards]
+
+    def add_reports(partial: Path) -> None:
+        write_json_atomic(partial / "stats.json", plan.stats)
+        plot_stats(plan.records, partial / "stats.png", title=plan.title)
+        from softmimicgen.gallery import write_generation_gallery  # gallery.mp4 when the dataset has camera videos
+
+        write_generation_gallery(partial, plan.source)
+
+    if plan.fails is not None:
+        fail_out = failures_dir(output)
+        _remove(fail_out)
+        if plan.fails:
+            merge_datasets([Path(p) for p in plan.fails], fail_out, {**plan.sidecar, "kind": "failed_attempts"})
+    merge_datasets(shards, output, plan.sidecar, before_rename=add_reports)

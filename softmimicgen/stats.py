@@ -82,14 +82,17 @@ def format_summary(stats: dict[str, Any]) -> str:
 
 
 def plot_stats(records: list[dict[str, Any]], path: str | Path, title: str = "") -> Path:
-    """Three panels: running success rate over attempts, registration-cost distribution, failure reasons."""
-    import matplotlib
+    """Three panels: running success rate over attempts, registration-cost distribution, failure reasons.
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    Drawn on a bare Agg canvas (no ``pyplot``: its import and backend set-up cost more than the drawing).
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     path = Path(path)
-    fig, ax = plt.subplots(1, 3, figsize=(13, 3.6))
+    fig = Figure(figsize=(13, 3.6))
+    FigureCanvasAgg(fig)
+    ax = fig.subplots(1, 3)
     ok = np.array([r["success"] for r in records], float)
     if len(ok):
         ax[0].plot(np.arange(1, len(ok) + 1), 100 * np.cumsum(ok) / np.arange(1, len(ok) + 1), color="tab:green")
@@ -112,5 +115,4 @@ def plot_stats(records: list[dict[str, Any]], path: str | Path, title: str = "")
     fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
