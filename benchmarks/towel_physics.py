@@ -3,6 +3,7 @@
     python benchmarks/towel_physics.py contact [--seeds=0,1,2] [--distribution=source]
     python benchmarks/towel_physics.py selfcollide [--modes=none,narrow,bvh,sap,auto] [--seeds=0,1]
     python benchmarks/towel_physics.py profile [--seeds=0,1]
+    python benchmarks/towel_physics.py demos --grasp_mode=pinch --seeds=0,...,19 [--variants=...]
     python benchmarks/towel_physics.py generate --grasp_mode=pinch [--attempts=60] [--sources=1] \\
         [--variants='{"before": {"physics": "legacy"}, "after": {}}']
 
@@ -16,7 +17,11 @@ CPU second (one core) and per wall second, and layer interpenetration after the 
 (``iy > ix``) the signed height above the bottom-layer triangle under it (negative = passed through; with
 self-collision the layers should stay about ``2 * radius`` apart).
 
-``profile``: CPU seconds per scripted attempt split into physics (``mj_step``), IK, observation and the rest.
+``profile``: CPU seconds per scripted attempt split into physics (``env.step`` less the IK), IK and the demonstrator
+(no cameras: rendering, registration and writing are not part of a scripted attempt; ``generate`` covers
+registration, and ``benchmarks/generation.py`` the whole run).
+
+``demos``: scripted demos per variant (success, failure reasons, CPU seconds per demo).
 
 ``generate``: records ``--sources`` scripted demos in D and runs ``--attempts`` generation attempts on D' (``soft``
 mode, cameras off) for each variant of task keyword arguments, interleaved attempt by attempt so every variant sees
@@ -191,8 +196,9 @@ def run_selfcollide(modes: list[str], seeds: list[int], grasp_mode: str, variant
 # profile
 # --------------------------------------------------------------------------------------------------------------
 def run_profile(seeds: list[int], grasp_mode: str, variant: dict) -> dict:
-    """CPU seconds per scripted attempt: physics (``mj_step`` + ``mj_forward``), IK, the rest of ``step`` and the
-    demonstrator. Measured by wrapping the env's IK solve and timing ``mj_step`` through MuJoCo's own timer."""
+    """CPU seconds per scripted attempt on D': ``env.step`` less the IK (physics: ``mj_step`` x substeps +
+    ``mj_forward``, actuator and attach updates), the IK solve (wrapped and timed), and the demonstrator (planning
+    and building actions)."""
     env = make_env(variant, grasp_mode=grasp_mode)
     ik_time = [0.0]
     solve = env.ik.solve
@@ -212,14 +218,13 @@ def run_profile(seeds: list[int], grasp_mode: str, variant: dict) -> dict:
         t0 = time.process_time()
         while (action := demo(env)) is not None:
             p0 = time.process_time()
-            mujoco.mj_step  # noqa: B018 - keep the symbol resolved before timing
             env.step(action)
             physics += time.process_time() - p0
             steps += 1
         total += time.process_time() - t0
     n = len(seeds)
     step_other = physics - ik_time[0]
-    return {"variant": variant, "cpu_s_per_attempt": total / n, "step_s_per_attempt": step_other / n,
+    return {"variant": variant, "cpu_s_per_attempt": total / n, "physics_s_per_attempt": step_other / n,
             "ik_s_per_attempt": ik_time[0] / n, "demonstrator_s_per_attempt": (total - physics) / n,
             "steps_per_attempt": steps / n}
 
@@ -270,9 +275,32 @@ def run_generate(variants: dict[str, dict], grasp_mode: str, attempts: int, sour
     return stats
 
 
+def run_demos(variants: dict[str, dict], grasp_mode: str, seeds: list[int], distribution: str) -> dict[str, dict]:
+    """Scripted demos per variant: success, failure reasons, CPU seconds per demo."""
+    out = {}
+    for name, kwargs in variants.items():
+        env = make_env(kwargs, grasp_mode=grasp_mode)
+        ok, reasons, cpu = 0, Counter(), 0.0
+        for seed in seeds:
+            env.reset(seed, distribution)
+            demo = env.make_demonstrator(seed)
+            t0 = time.process_time()
+            while (action := demo(env)) is not None:
+                env.step(action)
+            cpu += time.process_time() - t0
+            reason = env.failure_reason()
+            ok += reason is None
+            if reason is not None:
+                reasons[reason] += 1
+        out[name] = {"success": ok, "demos": len(seeds), "reasons": dict(reasons), "cpu_s_per_demo": cpu / len(seeds)}
+        print(name, json.dumps(out[name]), flush=True)
+        env.close()
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("what", choices=("contact", "selfcollide", "profile", "generate"))
+    p.add_argument("what", choices=("contact", "selfcollide", "profile", "generate", "demos"))
     p.add_argument("--seeds", default="0,1")
     p.add_argument("--distribution", default="source")
     p.add_argument("--modes", default="none,narrow,bvh,sap,auto")
@@ -301,6 +329,11 @@ def main(argv: list[str] | None = None) -> int:
         for r in rows:
             print(f"| {r['selfcollide']} | {r['x_real_cpu']:.2f} | {r['x_real_wall']:.2f} | "
                   f"{r['success']}/{r['seeds']} | {1e3 * r['gap_min_m']:.1f} / {1e3 * r['gap_median_m']:.1f} |")
+    elif args.what == "demos":
+        stats = run_demos(json.loads(args.variants), args.grasp_mode, seeds, args.distribution)
+        print("| variant | demos succeeded | CPU s / demo | failures |\n|---|---|---|---|")
+        for name, s in stats.items():
+            print(f"| {name} | {s['success']}/{s['demos']} | {s['cpu_s_per_demo']:.2f} | {s['reasons'] or '-'} |")
     elif args.what == "profile":
         print(json.dumps(run_profile(seeds, args.grasp_mode, variant), indent=1))
     else:

@@ -1,23 +1,59 @@
 """``franka_towel``: fold a square towel in half along its diagonal with one Panda.
 
-Scene: a 0.30 m towel (10 x 10 vertices, edge-length equality only, 80 g) flat on the table in front of the robot.
-The arm grasps the corner vertex ``(0, 9)`` (flat index 9; attach-on-close by default), carries it on an arc over
+Scene: a 0.30 m towel (10 x 10 vertices, edge-length equality only, 80 g, flex radius 4 mm: an 8 mm thick slab) flat on
+the table in front of the robot. The arm grasps the corner vertex ``(0, 9)`` (flat index 9), carries it on an arc over
 the towel and lays it onto the opposite corner ``(9, 0)`` (flat index 90), releases and retracts. The towel creases
 along its grid diagonal ``ix == iy`` (MuJoCo's triangle diagonals run that way, so the crease is sharp).
 
-Distributions:
+Grasp modes (``grasp_mode``):
 
-* ``"source"`` (D): flat towel, centre (0.52, 0.0) +-1 cm, yaw +-3 deg.
+* ``"attach"`` (default): on close, the vertex nearest the tool site (within 2 cm) is tied to the hand by an equality
+  ``connect``; the robot never touches the cloth.
+* ``"pinch"``: a physical friction grasp - only the finger pads collide with the towel. The tool goes down to the
+  corner vertex (``pinch_lift`` 0: the finger meshes rest on the table, the pads reach its surface) and the fingers
+  close over ~15 control steps, sliding on the table, until the cloth wedge between them is squeezed (pinching 3 mm or
+  more above the table squeezed the corner out: towel not moved, 0/2 demos). Pad-towel contact (``pad_margin``,
+  ``pad_solref``, ``pad_solimp``, set on the pad geoms and mixed by MuJoCo with the towel's ``solref 0.005 1``,
+  ``solimp 0.95 0.99 0.0001``, equal solmix): margin 2 mm (contacts switch on before the cloth surface reaches a pad),
+  solref (0.004 s, 1) (mixed: 4.5 ms, the towel's own stiffness; the Menagerie pads' 20 ms let the cloth sink 4.4 mm,
+  more than its radius, and a vertex ended inside a pad), solimp (0.95, 0.99, 0.0001); friction max(pad 1.0, towel
+  0.8) = 1.0, condim 3. Measured on the D demo (``benchmarks/towel_physics.py contact``): ~8 pad-towel contacts per
+  held step (at least 1 per finger; MuJoCo makes one contact per pad box - towel triangle pair, so the count follows
+  the pads' overlap with the corner triangles), no penetration (the margin holds the surface 0-2 mm off the pads),
+  no vertex inside a pad box and none crossing behind a pad. Without the margin and with the stiffer solref the grasp
+  slipped after ~18 steps (6 contacts).
+
+Self-collision (``selfcollide``, default ``"auto"`` for this task only; the shared
+:class:`~softmimicgen.sim.objects.cloth.TowelConfig` keeps ``"none"``): the folded layer rests on the lower one
+(:meth:`FrankaTowelTask.layer_gap`: 8.0 mm = 2 x radius, smallest and median, against 0 - one plane - without).
+Scripted fold, physics + IK + control, no cameras, simulated seconds per CPU second on a loaded 2-core VM: none 4.0,
+auto (= sap for a 2D flex) 1.3, sap 1.2, bvh 1.1; narrow (all pairs) ~1.4 in an earlier run at another load - so on by
+default (>= 1x real time on one core). It costs ~3x the physics of an episode after the fold (~2.7x more contacts).
+
+Physics (``physics``): ``"fast"`` (default) = CG solver at tolerance 1e-5 (the scripted demo's mirror distances agree
+with Newton to 0.1 mm; 1.35x faster); ``"legacy"`` = Newton at 1e-8 (the numbers before issue 14).
+
+Distributions (unchanged by issue 14):
+
+* ``"source"`` (D): flat towel, centre (0.52, 0.0) +-1 cm, yaw +-3 deg, scale 1.
 * ``"target"`` (D'): centre +-4 cm in x and y, yaw +-25 deg, towel scale 0.85-1.15 (side 0.255-0.345 m: the rest
   edge lengths in ``mjModel.flexedge_length0`` are rescaled at reset and the scale is part of ``get_state``), and an
-  initial deformation: a straight ridge across a random grid axis at a random place (apex 0-2 cm high, an exact
-  isometric bend, so the footprint shrinks by up to ~1 cm) that settles for 0.3 s before the episode starts (an
-  edge-only towel keeps a low ridge standing).
+  initial deformation: a straight ridge across a random grid axis at a random place (apex 0-2 cm high, width 0.1-0.2
+  of the side, apex at 0.25-0.75 of the side; an exact isometric bend, so the footprint shrinks by up to ~1 cm) that
+  settles for 0.3 s before the episode starts (an edge-only towel keeps a low ridge standing).
 
-Success (checked at the final step): mean distance between mirrored vertex pairs ``(ix, iy)`` / ``(iy, ix)`` below
-``fold_threshold`` (default 0.02 m; a clean fold gives ~1 mm without self-collision, ~9 mm with it - the layer
-thickness; a fold that creased one diagonal off gives >= 4.5 cm), the towel lying low (every vertex below 3 cm) and at
-rest (every vertex slower than 5 cm/s), the towel released, and the tool at least 5 cm above the highest vertex.
+Success (checked at the final step), in this order (``failure_reason``): mean distance between mirrored vertex pairs
+``(ix, iy)`` / ``(iy, ix)`` below ``fold_threshold`` (default 0.02 m; a clean fold gives ~1 mm without self-collision,
+~9 mm with it - the layer thickness; a fold that creased one diagonal off gives >= 3.8 cm): ``not_folded``; the towel
+released (attach: no vertex tied; pinch: not both pads on the towel with the gripper closed): ``still_grasped``; no
+towel vertex within ``release_clearance`` (default 0.02 m) of a finger pad box, measured from the vertex sphere
+surface (:meth:`FrankaTowelTask.pad_clearance`; a released fold leaves ~14 cm): ``stuck_to_finger``; every vertex
+below 3 cm: ``towel_not_flat``; the tool at least 5 cm above the highest vertex: ``gripper_not_away``; every vertex
+slower than 5 cm/s: ``towel_moving``.
+
+Failing fast: :meth:`FrankaTowelTask.is_grasping` reports the grasp to the generator's grasp monitor in both modes
+(pinch: None while the fingers still move faster than ``finger_settle_speed``, then whether both pads touch the
+towel), so a pinch that closed on nothing or lost the towel ends the attempt at once.
 """
 
 from __future__ import annotations
@@ -34,9 +70,9 @@ from ..registry import register_task
 from ..spec import SubtaskSpec, TaskSpec
 
 TOWEL_CENTER = np.array([0.52, 0.0])
-#: constraint solver settings by ``physics`` name: (solver, tolerance)
 FINGER_BODIES = ("panda/left_finger", "panda/right_finger")
 FINGER_JOINTS = ("panda/finger_joint1", "panda/finger_joint2")
+#: constraint solver settings by ``physics`` name: (solver, tolerance)
 PHYSICS = {"legacy": (mujoco.mjtSolver.mjSOL_NEWTON, 1e-8), "fast": (mujoco.mjtSolver.mjSOL_CG, 1e-5)}
 
 
@@ -235,7 +271,10 @@ class FrankaTowelTask(FrankaTaskEnv):
                      "target_scale_range": list(self.target_scale_range),
                      "towel": {"count": c.count, "size": c.size, "mass": c.mass, "radius": c.radius,
                                "selfcollide": c.selfcollide, "bending": c.bending},
-                     "env_node_indices": self.env_node_indices.tolist()})
+                     "env_node_indices": self.env_node_indices.tolist(), "physics": self.physics,
+                     "release_clearance_m": self.release_clearance,
+                     "pad_contact": {"margin": self.pad_margin, "solref": list(self.pad_solref),
+                                     "solimp": list(self.pad_solimp)} if self.grasp_mode == "pinch" else None})
         return meta
 
     # --- scripted demonstrator --------------------------------------------------------------------------------------
@@ -277,7 +316,13 @@ class FrankaTowelTask(FrankaTaskEnv):
 
         0.4 / 6.5 cm folds both ends of the scale range (96 of 100 generated attempts from four different source
         demos; the misses are towels below scale 0.89). The window is narrow: ratio 0.42-0.45, or 0.4 with an 8 cm
-        overshoot, fails small towels; 0.38-0.39, 0.34-0.36 or 0.4 with 5 cm fails large ones."""
+        overshoot, fails small towels; 0.38-0.39, 0.34-0.36 or 0.4 with 5 cm fails large ones. That tuning holds for
+        attach without self-collision only. When the top layer lands on the bottom one (self-collision, the default)
+        or the pads hold the corner (pinch: the towel is dragged ~8 cm at the apex instead of ~5), the 0.4 / 6.5 cm
+        arc creased one diagonal past the far edge (k = -1) in D (attach + self-collision 0/2, pinch 0/2), so those
+        folds use ``layered_arc_height_ratio`` 0.3 and ``layered_overshoot`` 3 cm (D: 2/2 each; 0.35 / 5 cm: 0/2 and
+        1/2). Pinch closes for ``pinch_close_steps`` (the fingers take ~15 steps) and opens for
+        ``pinch_release_steps`` before the retract."""
         rng = np.random.default_rng(seed)
         nodes = self.towel.nodes(self.data)
         a, b = nodes[self.grasp_corner], nodes[self.target_corner]
