@@ -476,7 +476,10 @@ def resolve_source_grasp_mode(run: RunConfig) -> GenerationConfig:
     from softmimicgen.config import resolve_grasp_mode
     from softmimicgen.source import source_grasp_mode
 
-    return resolve_grasp_mode(run.generation, source_grasp_mode(read_sidecar(run.source)), f"--source {run.source}")
+    sidecar = read_sidecar(run.source)
+    if sidecar.get("task") != run.generation.task:  # a source of another task: load_source refuses it (one line)
+        return run.generation
+    return resolve_grasp_mode(run.generation, source_grasp_mode(sidecar), f"--source {run.source}")
 
 
 def generate(run: RunConfig) -> dict[str, Any]:
