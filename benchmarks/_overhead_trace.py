@@ -77,7 +77,8 @@ def _timed(name: str, fn: Any) -> Any:
             return fn(*args, **kwargs)
         finally:
             _emit(name, t0, time.time(), time.process_time() - c0)
-            if name in ("softmimicgen.run.run_shard", "softmimicgen.run.finish", "softmimicgen.cli.cmd_generate"):
+            if name in ("softmimicgen.run.run_shard", "softmimicgen.run.finish", "softmimicgen.run.write_outputs",
+                        "softmimicgen.run._prepare_worker", "softmimicgen.cli.cmd_generate"):
                 _flush()  # a worker may be terminated or os._exit at any time after a shard
 
     wrapper._smg_traced = True  # type: ignore[attr-defined]
