@@ -2,7 +2,7 @@
 
     python benchmarks/towel_physics.py contact [--seeds=0,1,2] [--distribution=source]
     python benchmarks/towel_physics.py selfcollide [--modes=none,narrow,bvh,sap,auto] [--seeds=0,1]
-    python benchmarks/towel_physics.py profile [--seeds=0,1]
+    python benchmarks/towel_physics.py profile [--seeds=0,1] [--variants='{"before": {...}, "after": {}}']
     python benchmarks/towel_physics.py demos --grasp_mode=pinch --seeds=0,...,19 [--variants=...]
     python benchmarks/towel_physics.py generate --grasp_mode=pinch [--attempts=60] [--sources=1] \\
         [--variants='{"before": {"physics": "legacy"}, "after": {}}']
@@ -306,7 +306,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--modes", default="none,narrow,bvh,sap,auto")
     p.add_argument("--grasp_mode", default="pinch")
     p.add_argument("--variant", default="{}", help="task keyword arguments (JSON) for contact/selfcollide/profile")
-    p.add_argument("--variants", default='{"default": {}}', help="name -> task keyword arguments (JSON), generate")
+    p.add_argument("--variants", default='{"default": {}}',
+                   help="name -> task keyword arguments (JSON): generate, demos, profile")
     p.add_argument("--attempts", type=int, default=60)
     p.add_argument("--sources", type=int, default=1)
     p.add_argument("--seed", type=int, default=0)
@@ -335,7 +336,12 @@ def main(argv: list[str] | None = None) -> int:
         for name, s in stats.items():
             print(f"| {name} | {s['success']}/{s['demos']} | {s['cpu_s_per_demo']:.2f} | {s['reasons'] or '-'} |")
     elif args.what == "profile":
-        print(json.dumps(run_profile(seeds, args.grasp_mode, variant), indent=1))
+        rows = {name: run_profile(seeds, args.grasp_mode, v) for name, v in json.loads(args.variants).items()}
+        print("| variant | CPU s / attempt | physics | IK | demonstrator | steps |\n|---|---|---|---|---|---|")
+        for name, r in rows.items():
+            print(f"| {name} | {r['cpu_s_per_attempt']:.2f} | {r['physics_s_per_attempt']:.2f} | "
+                  f"{r['ik_s_per_attempt']:.2f} | {r['demonstrator_s_per_attempt']:.3f} | "
+                  f"{r['steps_per_attempt']:.0f} |")
     else:
         stats = run_generate(json.loads(args.variants), args.grasp_mode, args.attempts, args.sources, args.seed,
                              args.mode)
