@@ -14,7 +14,11 @@ is unchanged):
 * ``frames``: building the recorded frames (``make_frame`` without its rendering: state, datagen poses, nodes),
 * ``writing``: ``DatasetWriter.write_episode`` + ``close`` of the successful episodes into a scratch dataset
   (LeRobot parquet, AV1 video with cameras), per attempt,
+* ``reset``: ``env.reset`` without its observation (placing the objects, the settle steps),
 * ``other``: the rest of ``run_attempt`` (planning, warps, interpolation, checks).
+
+``frames`` counts the non-rendering part of every observation (state vector, nodes) plus ``make_frame``'s datagen
+features; every part is disjoint and they add up to the attempt plus its writing.
 
 Times are CPU seconds of this process (``time.process_time``, which the machine's load hardly changes; the encoder
 threads of video writing are included) summed over the attempts and given per attempt and in % of the attempt; the
@@ -44,31 +48,30 @@ from softmimicgen.datasets import DatasetWriter, dataset_features, env_sidecar  
 from softmimicgen.recording import camera_kwargs, record_source, task_description  # noqa: E402
 from softmimicgen.source import load_source  # noqa: E402
 
-PARTS = ("physics", "IK", "rendering", "registration", "frames", "writing", "other")
+PARTS = ("physics", "IK", "rendering", "registration", "frames", "reset", "writing", "other")
 
 
 class Probe:
     """CPU seconds per named part; ``wrap`` replaces a bound method or function by a timed one. Observations are
-    split by where they ran: inside ``env.step`` (the observation it returns) or elsewhere (``make_frame``)."""
+    keyed by the call they ran in (``observation@step``: the one ``env.step`` returns, ``observation@make_frame``,
+    ``observation@reset``), and so are renders (``rgb@...``)."""
 
     def __init__(self) -> None:
         self.s: dict[str, float] = defaultdict(float)
         self.calls: dict[str, int] = defaultdict(int)
-        self.in_step = False
+        self.stack: list[str] = []
 
     def wrap(self, fn, name: str):
         def timed(*args: Any, **kwargs: Any):
-            key = f"{name}_in_step" if name == "observation" and self.in_step else name
-            outer = self.in_step
-            if name == "step":
-                self.in_step = True
+            key = f"{name}@{self.stack[-1]}" if name in ("observation", "rgb") and self.stack else name
+            self.stack.append(name)
             t0 = time.process_time()
             try:
                 return fn(*args, **kwargs)
             finally:
                 self.s[key] += time.process_time() - t0
                 self.calls[key] += 1
-                self.in_step = outer
+                self.stack.pop()
 
         return timed
 
@@ -81,6 +84,7 @@ def profile_task(task: str, source: Path, attempts: int, cameras: bool, scratch:
     probe = Probe()
     env.ik.solve = probe.wrap(env.ik.solve, "ik")
     env.step = probe.wrap(env.step, "step")
+    env.reset = probe.wrap(env.reset, "reset")
     env.observation = probe.wrap(env.observation, "observation")
     if env.rig is not None:
         env.rig.rgb = probe.wrap(env.rig.rgb, "rgb")
@@ -108,15 +112,17 @@ def profile_task(task: str, source: Path, attempts: int, cameras: bool, scratch:
         generator.make_frame = make_frame
         env.close()
     s = probe.s
-    obs_total = s["observation"] + s["observation_in_step"]
+    rgb = sum(v for k, v in s.items() if k.startswith("rgb"))
+    obs = sum(v for k, v in s.items() if k.startswith("observation"))
     parts = {
-        "physics": s["step"] - s["ik"] - s["observation_in_step"],
+        "physics": s["step"] - s["ik"] - s["observation@step"],
         "IK": s["ik"],
-        "rendering": s["rgb"],
+        "rendering": rgb,
         "registration": t["registration"],
-        "frames": s["make_frame"] - s["observation"] + obs_total - s["rgb"],
+        "frames": s["make_frame"] - s["observation@make_frame"] + obs - rgb,  # datagen + observation state
+        "reset": s["reset"] - s["observation@reset"],
         "writing": t["writing"],
-        "other": t["attempt"] - s["step"] - s["make_frame"] - t["registration"],
+        "other": t["attempt"] - s["step"] - s["make_frame"] - s["reset"] - t["registration"],
     }
     total = t["attempt"] + t["writing"]
     n = max(attempts, 1)
