@@ -63,6 +63,15 @@ class _NoBagTwin(ComposedTaskEnv):
     def reset_objects(self, rng, distribution):
         self._objects["banana"].set_pose(self.data, np.array([0.2, 0.15]), 0.0)
 
+    def subtask_signals(self):
+        return {}
+
+    def is_success(self):
+        return False
+
+    def make_demonstrator(self, seed=0):
+        raise NotImplementedError("replays yam_bag's actions")
+
 
 def _load() -> str:
     try:
@@ -102,7 +111,7 @@ def _rt(steps: int, seconds: float, fps: int = 20) -> float:
 def demo_section(n: int, dists: tuple[str, ...] = ("source", "target")) -> dict:
     env = make_task(TASK, cameras=())
     out: dict = {"load_before": _load()}
-    for dist in dists:
+    for dist in dists if n > 0 else ():
         runs = [run_demo(env, s, dist) for s in range(n)]
         steps, wall, cpu = (sum(r[k] for r in runs) for k in ("steps", "wall_s", "cpu_s"))
         out[dist] = {"success": sum(r["success"] for r in runs), "seeds": n,
@@ -189,14 +198,17 @@ def dataset_check(root: Path, env) -> dict:
 def generation_section(args, source: Path) -> dict:
     out: dict = {}
     env = make_task(TASK, cameras=())
-    for mode in args.modes.split(","):
+    modes = args.modes.split(",")
+    limits = dict(zip(modes, (float(v) for v in args.time_limit_min.split(",")), strict=False)) \
+        if args.time_limit_min else {}
+    for mode in modes:
         dest = Path(args.output) / f"gen_{mode}"
         shutil.rmtree(dest, ignore_errors=True)
         shutil.rmtree(work_dir(dest), ignore_errors=True)
         cfg = GenerationConfig(task=TASK, mode=mode, seed=args.seed, cameras=False)
         run = RunConfig(str(source), str(dest), cfg, num_demos=args.attempts, max_attempts=args.attempts,
                         workers=1, overwrite=True, show_progress=False, keep_work=True,
-                        time_limit_s=args.time_limit_min * 60 if args.time_limit_min else None)
+                        time_limit_s=limits[mode] * 60 if mode in limits else None)
         load = _load()
         t0 = time.perf_counter()
         try:
@@ -237,7 +249,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--skip_demo", action="store_true")
     p.add_argument("--demo_dists", default="source,target", help="distributions of the scripted-demo check")
-    p.add_argument("--time_limit_min", type=float, default=None, help="wall-clock limit per generation mode")
+    p.add_argument("--time_limit_min", default=None,
+                   help="wall-clock limit per generation mode, minutes, comma-separated in --modes order")
     p.add_argument("--keep", action="store_true", help="keep the generated datasets")
     p.add_argument("--output", default="outputs/bench_yam_bag")
     args = p.parse_args(argv)
