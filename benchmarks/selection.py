@@ -182,8 +182,8 @@ def code_state() -> dict[str, Any]:
     import hashlib
 
     root = Path(_git("rev-parse", "--show-toplevel") or ".").resolve()
-    head = dict(line.split("\t", 1)[::-1] for line in
-                (ln.split(" ", 2)[2] for ln in _git("ls-tree", "-r", "HEAD", "--", "sim", "softmimicgen").splitlines()))
+    tree = _git("ls-tree", "-r", "HEAD", "--", "sim", "softmimicgen", "benchmarks").splitlines()
+    head = dict(line.split("\t", 1)[::-1] for line in (ln.split(" ", 2)[2] for ln in tree))
     differ = []
     for module in list(sys.modules.values()):
         f = getattr(module, "__file__", None)
