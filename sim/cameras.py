@@ -38,6 +38,14 @@ def add_scene_camera(spec: mujoco.MjSpec, eye=(1.25, 0.0, 0.75), target=(0.5, 0.
                               fovy=fovy)
 
 
+def aim_camera(spec: mujoco.MjSpec, eye, target, fovy: float, name: str = SCENE_CAMERA) -> None:
+    """Move an existing camera ``name`` of ``spec`` to ``eye`` looking at ``target`` (world, metres; fovy degrees)."""
+    cam = spec.camera(name)
+    cam.pos = list(eye)
+    cam.quat = list(look_at_quat(np.array(eye), np.array(target)))
+    cam.fovy = fovy
+
+
 class CameraRig:
     """Offscreen renderers for a list of cameras at one resolution.
 

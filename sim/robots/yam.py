@@ -184,3 +184,11 @@ def yam_robot(prefix: str = "yam/", mount_pos: tuple[float, float, float] = (0.0
                             build=lambda grasp_mode: prepare_yam_spec(grasp_mode=grasp_mode),
                             prefix=prefix, end_effectors=(eef,), mount_pos=mount_pos, mount_quat=mount_quat,
                             base_body=YAM.base_body)
+
+
+def yam_pair(mount_y: float, home_yaw: dict[str, float]) -> list[RobotDescription]:
+    """Two YAMs side by side facing +x: ``"left"`` mounted at ``(0, +mount_y, 0)``, ``"right"`` at ``(0, -mount_y, 0)``
+    (world, metres), each homed with its base yaw ``home_yaw[arm]`` (radians) and the rest of ``YAM.home``."""
+    return [yam_robot(prefix=f"{arm}/", mount_pos=(0.0, side * mount_y, 0.0), eef_name=arm,
+                      home=(home_yaw[arm], *YAM.home[1:]))
+            for arm, side in (("left", 1.0), ("right", -1.0))]

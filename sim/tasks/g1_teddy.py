@@ -39,7 +39,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from ..cameras import look_at_quat
+from ..cameras import aim_camera
 from ..controllers.waypoints import Segment
 from ..objects.base import SceneObject
 from ..objects.basket import Basket, BasketConfig
@@ -123,10 +123,7 @@ class G1TeddyTask(ComposedTaskEnv):
         return self._objects["teddy"].grasp_targets(), ["connect"] * len(self._objects["teddy"].grasp_targets())
 
     def customize_spec(self, spec: mujoco.MjSpec) -> None:
-        cam = spec.camera("scene")
-        cam.pos = list(SCENE_EYE)
-        cam.quat = list(look_at_quat(np.array(SCENE_EYE), np.array(SCENE_TARGET)))
-        cam.fovy = 50.0
+        aim_camera(spec, SCENE_EYE, SCENE_TARGET, fovy=50.0)
 
     # --- scene distribution -----------------------------------------------------------------------------------------
     def reset_objects(self, rng: np.random.Generator, distribution: str) -> None:

@@ -48,7 +48,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from ..cameras import look_at_quat
+from ..cameras import aim_camera
 from ..controllers.waypoints import Segment
 from ..objects.base import SceneObject
 from ..objects.cloth import Towel, TowelConfig, grid_index
@@ -232,10 +232,7 @@ class G1TowelUnfoldTask(ComposedTaskEnv):
         return names, ["connect"] * len(names)
 
     def customize_spec(self, spec: mujoco.MjSpec) -> None:
-        cam = spec.camera("scene")
-        cam.pos = list(SCENE_EYE)
-        cam.quat = list(look_at_quat(np.array(SCENE_EYE), np.array(SCENE_TARGET)))
-        cam.fovy = 50.0
+        aim_camera(spec, SCENE_EYE, SCENE_TARGET, fovy=50.0)
 
     # --- scene distribution -----------------------------------------------------------------------------------------
     def crumpled(self, rng: np.random.Generator, distribution: str) -> np.ndarray:

@@ -67,14 +67,14 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from ..cameras import look_at_quat
+from ..cameras import aim_camera
 from ..controllers.waypoints import Segment, down_pose
 from ..objects.bag import Bag, BagConfig
 from ..objects.banana import Banana, BananaConfig
 from ..objects.base import SceneObject
 from ..registry import register_task
 from ..robots.base import RobotDescription
-from ..robots.yam import YAM, yam_robot
+from ..robots.yam import yam_pair
 from ..spec import Sequential, SubtaskSpec, TaskSpec
 from ..task import ComposedTaskEnv
 
@@ -164,11 +164,7 @@ class YamBagTask(ComposedTaskEnv):
 
     # --- parts ------------------------------------------------------------------------------------------------------
     def build_robots(self) -> list[RobotDescription]:
-        out = []
-        for arm, side in (("left", 1.0), ("right", -1.0)):
-            home = (HOME_YAW[arm], *YAM.home[1:])
-            out.append(yam_robot(prefix=f"{arm}/", mount_pos=(0.0, side * MOUNT_Y, 0.0), eef_name=arm, home=home))
-        return out
+        return yam_pair(MOUNT_Y, HOME_YAW)
 
     def build_objects(self) -> list[SceneObject]:
         return [Bag("bag", self._bag_config), Banana("banana", self._banana_config)]
@@ -176,10 +172,7 @@ class YamBagTask(ComposedTaskEnv):
     def customize_spec(self, spec: mujoco.MjSpec) -> None:
         spec.option.solver = mujoco.mjtSolver.mjSOL_CG
         spec.option.tolerance = 1e-5
-        cam = spec.camera("scene")
-        cam.pos = list(SCENE_EYE)
-        cam.quat = list(look_at_quat(np.array(SCENE_EYE), np.array(SCENE_TARGET)))
-        cam.fovy = 50.0
+        aim_camera(spec, SCENE_EYE, SCENE_TARGET, fovy=50.0)
 
     # --- scene distribution -----------------------------------------------------------------------------------------
     def reset_objects(self, rng: np.random.Generator, distribution: str) -> None:

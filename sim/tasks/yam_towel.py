@@ -46,13 +46,13 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from ..cameras import look_at_quat
+from ..cameras import aim_camera
 from ..controllers.waypoints import Segment, down_pose
 from ..objects.base import SceneObject
 from ..objects.cloth import REALISTIC_TOWEL, Towel, TowelConfig, grid_index, grid_lines_subset
 from ..registry import register_task
 from ..robots.base import RobotDescription
-from ..robots.yam import YAM, yam_robot
+from ..robots.yam import yam_pair
 from ..spec import Coordination, SubtaskSpec, TaskSpec
 from ..task import ComposedTaskEnv
 
@@ -115,11 +115,7 @@ class YamTowelTask(ComposedTaskEnv):
 
     # --- parts ------------------------------------------------------------------------------------------------------
     def build_robots(self) -> list[RobotDescription]:
-        out = []
-        for arm, side in (("left", 1.0), ("right", -1.0)):
-            home = (HOME_YAW[arm], *YAM.home[1:])
-            out.append(yam_robot(prefix=f"{arm}/", mount_pos=(0.0, side * MOUNT_Y, 0.0), eef_name=arm, home=home))
-        return out
+        return yam_pair(MOUNT_Y, HOME_YAW)
 
     def build_objects(self) -> list[SceneObject]:
         return [Towel("towel", self._towel_config)]
@@ -127,10 +123,7 @@ class YamTowelTask(ComposedTaskEnv):
     def customize_spec(self, spec: mujoco.MjSpec) -> None:
         spec.option.solver = mujoco.mjtSolver.mjSOL_CG
         spec.option.tolerance = 1e-5
-        cam = spec.camera("scene")
-        cam.pos = list(SCENE_EYE)
-        cam.quat = list(look_at_quat(np.array(SCENE_EYE), np.array(SCENE_TARGET)))
-        cam.fovy = 50.0
+        aim_camera(spec, SCENE_EYE, SCENE_TARGET, fovy=50.0)
 
     # --- scene distribution -----------------------------------------------------------------------------------------
     def reset_objects(self, rng: np.random.Generator, distribution: str) -> None:
