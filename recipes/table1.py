@@ -30,6 +30,7 @@ from train_eval import add_common_args, spec_kwargs  # noqa: E402
 
 from softmimicgen.training import (  # noqa: E402
     make_specs,
+    markdown_reasons,
     markdown_table_ci,
     plot_seed_bars,
     run_seeds,
@@ -73,7 +74,7 @@ def main(argv: list[str] | None = None) -> dict:
     (out / "table1.json").write_text(json.dumps({"results": results, "profile": args.profile,
                                                  "argv": sys.argv[1:] if argv is None else argv}, indent=2))
     title = f"Table 1 ({args.task}, profile {args.profile}, seeds {args.seeds})"
-    md = markdown_table_ci(results, title=title)
+    md = markdown_table_ci(results, title=title) + "\n" + markdown_reasons(results)
     (out / "table1.md").write_text(md)
     plot_seed_bars(results, args.plot or out / "table1.png", title=title)
     print(md)

@@ -30,6 +30,7 @@ from softmimicgen.training import (  # noqa: E402
     best_checkpoint_counts,
     dataset_info,
     make_specs,
+    markdown_reasons,
     markdown_table_ci,
     run_seeds,
     subset_dataset,
@@ -106,7 +107,8 @@ def main(argv: list[str] | None = None) -> dict:
         (out / "table2.json").write_text(json.dumps({"results": {str(n): r for n, r in results.items()},
                                                      "profile": args.profile}, indent=2))
         title = f"Table 2 ({args.task}, {args.policy}, profile {args.profile}, seeds {args.seeds})"
-        md = markdown_table_ci({results[n]["name"]: results[n] for n in sorted(results)}, title=title)
+        ordered = {results[n]["name"]: results[n] for n in sorted(results)}
+        md = markdown_table_ci(ordered, title=title) + "\n" + markdown_reasons(ordered)
         (out / "table2.md").write_text(md)
         if results:
             plot_vs_demos(results, Path(args.plot or out / "table2.png"), title)

@@ -44,6 +44,8 @@ def add_common_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", dest="policy_set", action="append", default=[], metavar="KEY=JSON",
                    help="policy config override for training, e.g. --set optimizer_lr_schedule='\"cosine\"' "
                    "(repeatable; values are JSON, bare words are strings)")
+    p.add_argument("--episode-length", type=int, default=0,
+                   help="rollout step limit at evaluation (control steps; 0 = the task's max_episode_steps)")
     p.add_argument("--dry-run", action="store_true")
 
 
@@ -65,7 +67,7 @@ def spec_kwargs(args: argparse.Namespace) -> dict:
     return {"steps": args.steps, "eval_freq": args.eval_freq, "n_episodes": args.n_episodes,
             "eval_seed": args.eval_seed, "batch_size": args.batch_size, "device": args.device,
             "task_kwargs": args.task_kwargs, "engine": args.engine, "eval_batch_size": args.eval_workers,
-            "policy_overrides": parse_overrides(args.policy_set)}
+            "policy_overrides": parse_overrides(args.policy_set), "episode_length": args.episode_length}
 
 
 def main(argv: list[str] | None = None) -> dict | None:

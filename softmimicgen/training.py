@@ -195,6 +195,8 @@ class EvalSpec:
     cameras: str = "all"
     task_kwargs: dict[str, Any] = field(default_factory=dict)
     policy_overrides: dict[str, Any] = field(default_factory=dict)
+    #: step limit of a rollout (control steps); 0 = the task's ``max_episode_steps``
+    episode_length: int = 0
 
 
 def _load_for_eval(checkpoint: str | Path, spec: EvalSpec, device: str) -> tuple[Any, ...]:
@@ -207,7 +209,7 @@ def _load_for_eval(checkpoint: str | Path, spec: EvalSpec, device: str) -> tuple
     from softmimicgen.sim.envs.lerobot_env import SoftMimicGenEnvConfig
 
     env_cfg = SoftMimicGenEnvConfig(task=spec.task, distribution=spec.distribution, cameras=spec.cameras,
-                                    task_kwargs=dict(spec.task_kwargs))
+                                    task_kwargs=dict(spec.task_kwargs), episode_length=int(spec.episode_length))
     policy_cfg = PreTrainedConfig.from_pretrained(str(checkpoint))
     policy_cfg.pretrained_path = Path(checkpoint)
     policy_cfg.device = device
@@ -247,9 +249,38 @@ def vector_eval(checkpoint: str | Path, spec: EvalSpec, *, use_async: bool = Fal
         close_envs(envs)
 
 
+#: failure reason of a failed episode whose task gives none (``TaskEnv.failure_reason`` returned None)
+UNKNOWN_FAILURE = "failed"
+
+
+def _record_outcomes(gym_env: Any) -> dict[str, Any]:
+    """Wrap ``gym_env.step`` (an unwrapped :class:`SoftMimicGenGymEnv`) so that the episode's last step records
+    ``{"steps", "failure_reason"}`` into the returned dict before the vector env's autoreset can change the
+    scene: ``failure_reason`` is None on success, else the task's ``failure_reason()`` at that step (which
+    success check failed) or :data:`UNKNOWN_FAILURE`."""
+    outcome: dict[str, Any] = {"steps": 0, "failure_reason": None}
+    step = gym_env.step
+
+    def recording_step(action):
+        obs, reward, terminated, truncated, info = step(action)
+        outcome["steps"] += 1
+        if terminated or truncated:
+            success = bool(info.get("is_success", False))
+            reason = None if success else (gym_env.task_env.failure_reason() or UNKNOWN_FAILURE)
+            outcome["failure_reason"] = reason
+        return obs, reward, terminated, truncated, info
+
+    gym_env.step = recording_step
+    return outcome
+
+
 def _rollout_episodes(checkpoint: str, spec: EvalSpec, seeds: list[int], device: str) -> list[dict[str, Any]]:
     """Run the episodes ``seeds`` one by one (a 1-env vector env) through lerobot's ``eval_policy``; RNGs are
-    re-seeded with each episode's seed. Returns ``[{"seed", "success"}]``."""
+    re-seeded with each episode's seed. Returns ``[{"seed", "success", "steps", "failure_reason"}]``: ``steps``
+    the control steps the episode ran (the env terminates on success, truncates at the step limit),
+    ``failure_reason`` None on success, else which success check failed at the last step (the task's
+    ``failure_reason()``, e.g. franka_rope's ``ends_apart`` / ``rope_off_table`` / ``still_grasped`` /
+    ``stuck_to_finger`` / ``gripper_not_away``) or :data:`UNKNOWN_FAILURE`."""
     import torch
     from lerobot.envs.factory import make_env
     from lerobot.envs.utils import close_envs
@@ -261,16 +292,29 @@ def _rollout_episodes(checkpoint: str, spec: EvalSpec, seeds: list[int], device:
     out: list[dict[str, Any]] = []
     try:
         vec_env = next(iter(next(iter(envs.values())).values()))
+        outcome = _record_outcomes(vec_env.envs[0].unwrapped)
         for seed in seeds:
             set_seed(seed)
+            outcome.update(steps=0, failure_reason=None)
             with torch.no_grad():
                 info = eval_policy(vec_env, policy, env_pre, env_post, pre, post, n_episodes=1, start_seed=seed,
                                    return_episode_data=False)
             episode = info["per_episode"][0]
-            out.append({"seed": int(seed), "success": bool(episode["success"])})
+            success = bool(episode["success"])
+            out.append({"seed": int(seed), "success": success, "steps": int(outcome["steps"]),
+                        "failure_reason": None if success else (outcome["failure_reason"] or UNKNOWN_FAILURE)})
     finally:
         close_envs(envs)
     return out
+
+
+def reason_counts(reasons: Iterable[str | None]) -> dict[str, int]:
+    """``{"success": n, <failure reason>: n, ...}`` over episodes (None = success), most frequent first."""
+    counts: dict[str, int] = {}
+    for r in reasons:
+        key = "success" if r is None else str(r)
+        counts[key] = counts.get(key, 0) + 1
+    return dict(sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
 
 
 def _rollout_worker(args: tuple[str, EvalSpec, list[int], str]) -> list[dict[str, Any]]:
@@ -285,7 +329,9 @@ def evaluate_checkpoint(checkpoint: str | Path, spec: EvalSpec, device: str = "c
 
     Episodes ``eval_seed + i`` (i < n_episodes) run in ``spec.batch_size`` worker processes (in this process when
     1), each episode alone with all RNGs seeded by its seed: the result is the same for every batch size.
-    Returns ``{"success_rate": float in [0, 1], "successes": [bool], "seeds": [int]}`` in seed order.
+    Returns ``{"success_rate": float in [0, 1], "successes": [bool], "seeds": [int], "steps": [int],
+    "failure_reasons": [str | None], "reason_counts": {reason: n}}`` in seed order (see
+    :func:`_rollout_episodes`; ``reason_counts`` as :func:`reason_counts`).
     """
     seeds = [spec.eval_seed + i for i in range(spec.n_episodes)]
     workers = max(1, min(int(spec.batch_size), len(seeds)))
@@ -300,10 +346,14 @@ def evaluate_checkpoint(checkpoint: str | Path, spec: EvalSpec, device: str = "c
             parts = pool.map(_rollout_worker, [(str(checkpoint), spec, chunk, device) for chunk in chunks])
             episodes = sorted((e for part in parts for e in part), key=lambda e: e["seed"])
     successes = [e["success"] for e in episodes]
+    reasons = [e["failure_reason"] for e in episodes]
     return {
         "success_rate": float(np.mean(successes)) if successes else 0.0,
         "successes": successes,
         "seeds": [e["seed"] for e in episodes],
+        "steps": [e["steps"] for e in episodes],
+        "failure_reasons": reasons,
+        "reason_counts": reason_counts(reasons),
     }
 
 
@@ -321,6 +371,7 @@ def eval_cli_command(checkpoint: str | Path, spec: EvalSpec, output_dir: str | P
         f"--eval.n_episodes={spec.n_episodes}",
         f"--eval.batch_size={spec.batch_size}",
         *([f"--env.task_kwargs={json.dumps(spec.task_kwargs)}"] if spec.task_kwargs else []),
+        *([f"--env.episode_length={spec.episode_length}"] if spec.episode_length else []),
         f"--seed={spec.eval_seed}",
         f"--output_dir={output_dir}",
         *[f"--policy.{k}={v}" for k, v in spec.policy_overrides.items()],
@@ -411,6 +462,22 @@ def markdown_table_ci(results: dict[str, dict[str, Any]], title: str = "") -> st
         trials = sorted({v["trials"] for v in per.values()})
         lines.append(f"| {name} | {', '.join(map(str, trials))} | {cells} | {100 * vals.max():.1f} | "
                      f"{100 * vals.mean():.1f} ± {100 * vals.std():.1f} |")
+    return "\n".join(lines) + "\n"
+
+
+def markdown_reasons(results: dict[str, dict[str, Any]], title: str = "Outcomes per checkpoint") -> str:
+    """Markdown table of every evaluated checkpoint's outcome counts (``reason_counts``: successes and which
+    success check failed) and the mean episode length in control steps, for :func:`run_seeds` results (runs
+    evaluated before failure reasons were recorded show ``-``)."""
+    lines = [f"### {title}", "", "| run | seed | step | success | outcomes (count) | mean steps |",
+             "|---|---|---|---|---|---|"]
+    for name, res in results.items():
+        for e in res["episodes"]:
+            counts = e.get("reason_counts")
+            cells = ", ".join(f"{k} {v}" for k, v in counts.items()) if counts else "-"
+            steps = f"{np.mean(e['steps']):.0f}" if e.get("steps") else "-"
+            lines.append(f"| {name} | {e['seed']} | {e['step']} | {100 * e['success_rate']:.0f}% | {cells} | "
+                         f"{steps} |")
     return "\n".join(lines) + "\n"
 
 
@@ -509,7 +576,8 @@ def run_seeds(
         "summary": summary,
     }
     (output_dir / "results.json").write_text(json.dumps(results, indent=2))
-    (output_dir / "results.md").write_text(markdown_table({name: summary}, title=name))
+    (output_dir / "results.md").write_text(markdown_table({name: summary}, title=name) + "\n"
+                                           + markdown_reasons({name: results}))
     plot_success({name: records}, output_dir / "success_vs_step.png", title=name)
     print(f"{name}: max {100 * summary['max']:.1f}%  mean {100 * summary['mean']:.1f} ± {100 * summary['std']:.1f}%")
     return results
@@ -577,12 +645,14 @@ def make_specs(
     engine: str | None = None,
     eval_batch_size: int = 1,
     policy_overrides: dict[str, Any] | None = None,
+    episode_length: int = 0,
 ) -> tuple[TrainSpec, EvalSpec]:
     """Train/eval specs for ``policy`` (``bc_rnn_gmm`` | ``diffusion``) under a profile; None = the preset's value.
     ``task_kwargs`` go to the task constructor at evaluation (e.g. ``{"cameras": []}`` to skip rendering).
     ``engine``: ``fast`` | ``lerobot`` (default: fast for the low-dim profiles). ``eval_batch_size``: parallel
     rollout workers (results do not depend on it). ``policy_overrides``: policy config fields replacing the
-    preset's for training (e.g. ``{"optimizer_lr_schedule": "cosine"}``)."""
+    preset's for training (e.g. ``{"optimizer_lr_schedule": "cosine"}``). ``episode_length``: rollout step limit
+    at evaluation (control steps; 0 = the task's ``max_episode_steps``)."""
     from softmimicgen.policies.presets import load_preset, policy_flags
 
     prof = PROFILES[profile]
@@ -613,6 +683,7 @@ def make_specs(
         batch_size=eval_batch_size,
         policy_overrides=dict(preset.eval_policy),
         task_kwargs=dict(task_kwargs or {}),
+        episode_length=int(episode_length or 0),
     )
     return train_spec, eval_spec
 
