@@ -50,6 +50,21 @@ def test_scripted_demo_succeeds(name, seed):
     assert env.failure_reason() is None
 
 
+@pytest.mark.parametrize("mode", ["attach", "pinch"])
+def test_rope_sources_share_one_wrist_yaw_family(mode):
+    """D's rope lies along world y (90 +- 3 deg): the demonstrator must not pick gripper yaws on both sides of the
+    wrap (sources ~175 deg apart in wrist yaw break per-subtask source mixing). D' scenes too, bend included."""
+    env = _env("franka_rope", grasp_mode=mode)
+    yaws = []
+    for seed, dist in [(s, "source") for s in range(12)] + [(s, "target") for s in range(1000, 1012)]:
+        env.reset(seed, dist)
+        rot = env.make_demonstrator(seed).segments[1].pose[:3, :3]  # the grasp pose
+        yaws.append(np.degrees(np.arctan2(rot[1, 0], rot[0, 0])))
+    yaws = np.array(yaws)
+    assert np.all(np.abs(yaws[:12] - 90.0) < 10.0), yaws[:12]
+    assert np.all((yaws[12:] > 0.0) & (yaws[12:] < 180.0)), yaws[12:]
+
+
 def test_rope_nodes_and_env_state():
     env = _env("franka_rope")
     env.reset(0)

@@ -55,6 +55,13 @@ from ..spec import SubtaskSpec, TaskSpec
 VARIANTS = ("bend_free_half", "bend_fixed_half", "bend_both", "straight", "paper")
 ROPE_CENTER = np.array([0.55, 0.0])
 ROPE_YAW = np.pi / 2
+# The demonstrator's tool yaw (radians, world z; ``down_pose``) is taken within +-pi/2 of this centre. The parallel
+# gripper grasps at yaw and yaw + pi alike; the home tool yaw is ~0, equally far from both for a rope along world y,
+# so a fixed half-turn decides. Centred on pi/2 it holds D's rope (gripper yaw 90 +- 3 deg) and D' (+-20 deg, plus up
+# to ~45 deg of bend) far from the wrap, so all sources share one wrist family (per-subtask source mixing then never
+# asks for a ~180 deg wrist turn), and it is the family that keeps joint 7 far from its limit (-59..46 deg over the
+# seed-1 demo; the other family reached 153 of the joint's 166 deg).
+GRASP_YAW_CENTER = np.pi / 2
 
 
 @register_task("franka_rope")
@@ -225,8 +232,10 @@ class FrankaRopeTask(FrankaTaskEnv):
         phi_end = np.arctan2((final - mid[:2]) @ v, (final - mid[:2]) @ u)
         r0, r1 = np.linalg.norm(a[:2] - mid[:2]), np.linalg.norm(final - mid[:2])
         rope_yaw = np.arctan2(u[1], u[0])
-        # fingers travel along the tool y axis, at heading yaw - pi/2: across the rope for yaw = rope_yaw (mod pi)
-        yaw = (rope_yaw + np.pi / 2) % np.pi - np.pi / 2 + rng.uniform(-0.05, 0.05)
+        # fingers travel along the tool y axis, at heading yaw - pi/2: across the rope for yaw = rope_yaw (mod pi).
+        # Of the two symmetric yaws, take the one in [GRASP_YAW_CENTER - pi/2, GRASP_YAW_CENTER + pi/2) (see there).
+        yaw = (rope_yaw - GRASP_YAW_CENTER + np.pi / 2) % np.pi + GRASP_YAW_CENTER - np.pi / 2
+        yaw += rng.uniform(-0.05, 0.05)
         z_grasp = self.rope.config.radius + (0.004 if self.grasp_mode == "attach" else 0.0)
         z_lift = 0.045
         point = lambda xy, z: down_pose(np.array([xy[0], xy[1], z]), yaw)  # noqa: E731
