@@ -39,7 +39,8 @@ class SubtaskSpec:
         term_offset_range: (lo, hi) integer steps added to the boundary, sampled uniformly per attempt (inclusive).
             Must be (0, 0) for an arm's last subtask (its end is the end of the episode).
         selection_strategy: ``"registration_cost"`` | ``"nearest_object"`` | ``"random"``.
-        selection_k: pick uniformly among the k best candidates.
+        selection_k: pick uniformly among the k best candidates; 1 (default) = the lowest cost, the paper's rule
+            (MimicGen's top-k random choice: e.g. 3).
         num_interpolation_steps: control steps of linear interpolation from the current pose to the segment start.
         num_fixed_steps: control steps to hold the segment's first pose before executing it (settle).
         action_noise: std of Gaussian noise added to the commanded position (metres) and rotation (radians).
@@ -54,7 +55,7 @@ class SubtaskSpec:
     term_signal: str | None = None
     term_offset_range: tuple[int, int] = (0, 0)
     selection_strategy: str = "registration_cost"
-    selection_k: int = 3
+    selection_k: int = 1
     num_interpolation_steps: int = 5
     num_fixed_steps: int = 0
     action_noise: float = 0.0

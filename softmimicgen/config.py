@@ -28,6 +28,7 @@ MODES = ("soft", "soft-rpm", "mimicgen")
 DISTRIBUTIONS = ("source", "target")
 ACTION_SPACES = ("eef", "joint")
 GRASP_MODES = ("attach", "pinch")
+MIMICGEN_SELECTION_K = 3  # MimicGen's default nearest-object selection picks uniformly among the 3 nearest
 PRESET_DIR = Path(__file__).resolve().parent / "presets"
 
 
@@ -117,7 +118,7 @@ class GenerationConfig:
     image_size: int = 84
     # per-subtask overrides of the task spec (None = the task's default)
     selection_strategy: str | None = None  # registration_cost | nearest_object | random
-    selection_k: int | None = None
+    selection_k: int | None = None  # top-k random among the best; the spec's default is 1 (argmin, the paper's rule)
     action_noise: float | None = None
     num_interpolation_steps: int | None = None
     num_fixed_steps: int | None = None
@@ -231,7 +232,9 @@ class GenerationConfig:
         spec = replace(spec, **{k: v for k, v in over.items() if v is not None})
         by_cost = spec.selection_strategy == "registration_cost"
         if self.mode == "mimicgen" and self.selection_strategy is None and by_cost:
-            spec = replace(spec, selection_strategy="nearest_object")  # MimicGen has no registration cost
+            # MimicGen has no registration cost: its own default, a uniform pick among the 3 nearest object poses
+            spec = replace(spec, selection_strategy="nearest_object",
+                           selection_k=MIMICGEN_SELECTION_K if self.selection_k is None else spec.selection_k)
         return spec
 
 

@@ -2,7 +2,9 @@
 
 A strategy gets one :class:`Candidate` per source segment of the current subtask and returns the chosen index.
 ``registration_cost`` (SoftMimicGen's default) ranks by the registration objective, ``nearest_object`` by MimicGen's
-object-pose distance, ``random`` uniformly; the first two pick uniformly among the ``k`` best.
+object-pose distance, ``random`` uniformly; the first two pick uniformly among the ``k`` best. The default ``k`` is 1
+(``SubtaskSpec.selection_k``: the lowest cost, the paper's rule); ``--selection_k=3`` gives MimicGen's top-k random
+choice, which ``--mode=mimicgen`` uses by default (``nearest_object``, k = 3).
 """
 
 from __future__ import annotations
