@@ -2,14 +2,15 @@
 
     python benchmarks/selection.py --tasks=franka_rope,franka_towel --sources=1,3,10 \
         --strategies=registration_cost,nearest_object,random --attempts=50 --k=1 [--source_distribution=source]
+    python benchmarks/selection.py --tasks=yam_towel --sources=3 --strategies=registration_cost --k=1,3   # k=1 vs 3
 
 Per task: record ``max(sources)`` scripted demos once (scene seeds ``source_seed, source_seed + 1, ...``; cameras
 off) and use their first N episodes as the source library of every setting with N sources (nested libraries). Each
 setting (N, strategy) then runs the same attempts ``0 .. attempts-1`` (same ``--seed``, so the same D' scenes) in
 this process through :func:`softmimicgen.generator.run_attempt` (no dataset is written: the attempts are what a
 ``generate`` run would do, minus the writing). ``registration_cost`` and ``nearest_object`` pick among the ``k``
-best (``--k``; 1 = the paper's argmin), ``random`` uniformly. With one source every strategy picks it, so N=1 runs
-once (``registration_cost``).
+best (``--k``, comma-separated for several settings; 1 = the paper's argmin), ``random`` uniformly. With one
+source every strategy and k picks it, so N=1 runs once (``registration_cost``, the first k).
 
 ``--select_source=shared`` makes the first choice of an attempt fix the source episode for its later subtasks
 (MimicGen's default, ``generation_select_src_per_subtask=False``) on this env instance; the Franka tasks' own
@@ -256,6 +257,7 @@ def run_task(task: str, args: argparse.Namespace, out: Path, results: dict[str, 
 
     sources = sorted(int(s) for s in args.sources.split(","))
     strategies = args.strategies.split(",")
+    ks = [int(k) for k in str(args.k).split(",")]
     source_root = out / f"{task}_{args.source_distribution}_src{sources[-1]}_seed{args.source_seed}"
     r = results["tasks"].setdefault(task, {"settings": []})
     env = make_task(task, **camera_kwargs(False, 84))
@@ -282,8 +284,8 @@ def run_task(task: str, args: argparse.Namespace, out: Path, results: dict[str, 
         env.task_spec = replace(task_spec, select_source=select_source)
         for n in sources:
             lib = sub_library(full, n)
-            for strategy in strategies if n > 1 else strategies[:1]:
-                k = None if strategy == "random" else args.k
+            for strategy, k in [(st, None if st == "random" else k) for st in (strategies if n > 1 else strategies[:1])
+                                for k in (ks if st != "random" and n > 1 else ks[:1])]:
                 cfg = replace(base, selection_strategy=strategy, selection_k=k)
                 s = run_setting(env, lib, cfg, args.attempts, first_costs)
                 s["select_source"] = select_source
@@ -359,7 +361,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--tasks", default="franka_rope,franka_towel")
     p.add_argument("--sources", default="1,3,10", help="numbers of source demos, comma-separated")
     p.add_argument("--strategies", default=",".join(STRATEGIES))
-    p.add_argument("--k", type=int, default=1, help="top-k for registration_cost / nearest_object (1 = argmin)")
+    p.add_argument("--k", default="1", help="top-k for registration_cost / nearest_object, comma-separated for "
+                   "several settings on the same attempts (1 = argmin, the default rule; 3 = MimicGen's top-k)")
     p.add_argument("--attempts", type=int, default=50)
     p.add_argument("--mode", default="soft")
     p.add_argument("--seed", type=int, default=0, help="generation seed (the attempts' D' scenes)")
