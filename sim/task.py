@@ -16,7 +16,8 @@ Everything else loops over the end effectors of the robots (``arms``, in robot t
   effector, joints by name) turns end-effector pose targets into joint position targets; each end effector's command
   (gripper 0 open .. 1 closed, or a hand's joint targets) drives its actuators; attach-on-close grasps (one per end
   effector) tie the nearest grasp target to the hand in ``"attach"`` mode. Each ``step`` sets the targets, runs
-  ``n_substeps`` physics steps (``1/fps`` s) and ``mj_forward`` (so nodes are exact).
+  ``n_substeps`` physics steps (``1/fps`` s) and leaves the position and velocity stages of the new state computed
+  (``mj_step1``: nodes, contacts and velocities are exact; the next step finishes it with ``mj_step2``).
 * **Actions** (``action_space``): ``"eef"`` (default) - per end effector ``[position 3 (world, m), rotation 6D
   (first two columns of R, world) 6, command k]``, absolute; ``"joint"`` - per end effector ``[arm joint position
   targets n (rad / m), command k]``, the targets the IK produced (what real robot datasets carry). Both replay to the
@@ -322,6 +323,7 @@ class ComposedTaskEnv(TaskEnv):
         mujoco.mj_step(m, d, nstep=self.settle_steps)
         d.time = 0.0
         mujoco.mj_forward(m, d)
+        self._mark_stage()
         self._step_count = 0
         self._after_reset()
         return self.observation()
@@ -344,10 +346,45 @@ class ComposedTaskEnv(TaskEnv):
             d.ctrl[e.cmd_act] = e.command_ctrl(cmd)
             if e.attach is not None:
                 e.attach.update(d, e.command_closure(cmd))
-        mujoco.mj_step(m, d, nstep=self.n_substeps)
-        mujoco.mj_forward(m, d)
+        n = self.n_substeps
+        if self._stage_valid():
+            mujoco.mj_step2(m, d)  # the position / velocity stages of this state are already computed
+            n -= 1
+        if n:
+            mujoco.mj_step(m, d, nstep=n)
+        mujoco.mj_step1(m, d)
+        self._mark_stage()
         self._step_count += 1
         return self.observation()
+
+    # The position and velocity stages of the state an observation is taken in: ``step`` ends with ``mj_step1``
+    # (kinematics, flex vertices, contacts, velocities - everything an observation, a signal or a success check
+    # reads), and the next ``step`` finishes that first physics step with ``mj_step2`` (actuation, constraint solve,
+    # integration) instead of recomputing it in a full ``mj_step``. Same arithmetic as ``mj_step`` x substeps +
+    # ``mj_forward``, one forward pass fewer per control step (bit-identical trajectories: tests/test_run_overhead.py).
+    # Reused only when nothing but the controls changed since (qpos, qvel, act, eq_active, mocap, applied forces,
+    # plastic, the model's eq_data compared); set ``reuse_stages = False`` where a subclass edits other model fields
+    # between steps.
+    reuse_stages = True
+    _STAGE_FIELDS = ("qpos", "qvel", "act", "eq_active", "mocap_pos", "mocap_quat", "qfrc_applied", "xfrc_applied",
+                     "plastic")
+
+    def _mark_stage(self) -> None:
+        d = self.data
+        self._stage = (float(d.time), *(getattr(d, f).copy() for f in self._STAGE_FIELDS),
+                       self.model.eq_data.copy()) if self.reuse_stages else None
+
+    def _stage_valid(self) -> bool:
+        st = getattr(self, "_stage", None)
+        if st is None:
+            return False
+        d = self.data
+        if float(d.time) != st[0]:
+            return False
+        for f, v in zip(self._STAGE_FIELDS, st[1:], strict=False):
+            if not np.array_equal(getattr(d, f), v):
+                return False
+        return np.array_equal(self.model.eq_data, st[-1])
 
     @property
     def step_count(self) -> int:
@@ -556,6 +593,7 @@ class ComposedTaskEnv(TaskEnv):
                 e.attach.set_state(state[k:k + e.attach.state_size], self.data)
                 k += e.attach.state_size
         mujoco.mj_forward(self.model, self.data)
+        self._mark_stage()
 
     def render(self, camera: str | None = None, width: int = 480, height: int = 360) -> np.ndarray:
         if self._render_rig is None:

@@ -70,3 +70,33 @@ def test_pool_run_leaves_torch_out_of_the_coordinator(source, tmp_path):
     from softmimicgen.datasets import check_dataset
 
     assert check_dataset(out)["total_episodes"] == 3 and (out / "stats.png").is_file()
+
+
+def _trajectory(reuse: bool, nudge_at: int | None = None) -> tuple[list[np.ndarray], list[dict]]:
+    env = make_task("franka_cube_stack", cameras=())
+    env.reuse_stages = reuse
+    env.reset(0, "target")
+    demo = env.make_demonstrator(0)
+    states, obs = [], []
+    while (action := demo(env)) is not None:
+        if len(states) == nudge_at:  # an edit between steps: the cached stages must not be reused
+            env.data.qvel[env.eefs["arm"].arm_qadr[0]] += 0.01
+            assert not env._stage_valid()
+        obs.append(env.step(action))
+        states.append(env.get_state())
+        assert env._stage_valid() == reuse
+    return states, obs
+
+
+@pytest.mark.parametrize("nudge_at", [None, 20])
+def test_step_reuses_the_position_stage_bit_identically(nudge_at):
+    """``step`` ends with ``mj_step1`` and the next one starts with ``mj_step2`` (one forward pass fewer per control
+    step): the whole scripted episode (grasp and release included: eq_active toggles) is bit-identical to full
+    ``mj_step`` calls, and an edit between steps falls back to a full step."""
+    fast, full = _trajectory(True, nudge_at), _trajectory(False, nudge_at)
+    assert len(fast[0]) == len(full[0]) > 100
+    for a, b in zip(fast[0], full[0], strict=True):
+        np.testing.assert_array_equal(a, b)
+    for a, b in zip(fast[1], full[1], strict=True):
+        for k in a:
+            np.testing.assert_array_equal(a[k], b[k])
