@@ -52,6 +52,28 @@ from .robots.binding import EndEffector, bind_end_effector
 from .scene import compose_robots, compose_scene
 
 _STATE_SIG = mujoco.mjtState.mjSTATE_INTEGRATION
+
+
+def _update_sleep(m: mujoco.MjModel, d: mujoco.MjData) -> None:
+    """The arrays MuJoCo derives from ``mjData.tree_asleep`` (its ``mj_updateSleep``, not in the Python bindings):
+    ``tree_awake``, ``body_awake`` (-1 static, 0 asleep, 1 awake; mocap-rooted static bodies count as awake), the
+    awake body / parent / dof index lists and their counts."""
+    d.tree_awake[:] = d.tree_asleep < 0
+    d.ntree_awake = int(d.tree_awake.sum())
+    tree = m.body_treeid
+    mocap = m.body_mocapid[m.body_rootid] >= 0
+    body = np.where(tree < 0, np.where(mocap, 1, -1), d.tree_awake[np.maximum(tree, 0)])
+    d.body_awake[:] = body
+    awake = np.flatnonzero(body != 0)
+    d.body_awake_ind[:len(awake)] = awake
+    d.nbody_awake = len(awake)
+    parents = np.flatnonzero((np.arange(m.nbody) > 0) & (body[m.body_parentid] != 0))
+    d.parent_awake_ind[:len(parents)] = parents
+    d.nparent_awake = len(parents)
+    dof_body = m.dof_bodyid
+    dofs = np.flatnonzero((tree[dof_body] >= 0) & (body[dof_body] == 1))
+    d.dof_awake_ind[:len(dofs)] = dofs
+    d.nv_awake = len(dofs)
 ACTION_SPACES = ("eef", "joint")
 
 
@@ -130,6 +152,8 @@ class ComposedTaskEnv(TaskEnv):
                 attaches[eef.name] = AttachGrasp(names, kinds, radius=attach_radius, prefix=prefix)
                 attaches[eef.name].add_to_spec(spec, robot.name_of(eef.hand_body))
         self.customize_spec(spec)
+        if self.sleep:
+            spec.option.enableflags |= int(mujoco.mjtEnableBit.mjENBL_SLEEP)
         self.spec = spec
         self.model = spec.compile()
         self.data = mujoco.MjData(self.model)
@@ -367,7 +391,7 @@ class ComposedTaskEnv(TaskEnv):
     # between steps.
     reuse_stages = True
     _STAGE_FIELDS = ("qpos", "qvel", "act", "eq_active", "mocap_pos", "mocap_quat", "qfrc_applied", "xfrc_applied",
-                     "plastic")
+                     "plastic", "tree_asleep")
 
     def _mark_stage(self) -> None:
         d = self.data
@@ -569,6 +593,9 @@ class ComposedTaskEnv(TaskEnv):
         mujoco.mj_getState(self.model, self.data, phys, _STATE_SIG)
         extra = [self.ik.get_state(), *[self._commands[a] for a in self.arms], [self._step_count]]
         extra += [e.attach.get_state() for e in self.eefs.values() if e.attach is not None]
+        if self._sleep_enabled():
+            d = self.data
+            extra += [d.tree_asleep.astype(float), d.qacc, d.qacc_smooth]
         extra += [obj.model_state() for obj in self.scene_objects]
         return np.concatenate([phys, *extra])
 
@@ -580,6 +607,10 @@ class ComposedTaskEnv(TaskEnv):
             obj.set_model_state(state[end - n:end])
             end -= n
         size = mujoco.mj_stateSize(self.model, _STATE_SIG)
+        sleep = self._sleep_enabled()
+        if sleep:  # wake every tree so the forward pass below computes all of them at the restored qpos
+            self.data.tree_asleep[:] = -(1 + mujoco.mjMINAWAKE)
+            _update_sleep(self.model, self.data)
         mujoco.mj_setState(self.model, self.data, state[:size], _STATE_SIG)
         k = size + self.ik.state_size
         self.ik.set_state(state[size:k])
@@ -593,7 +624,28 @@ class ComposedTaskEnv(TaskEnv):
                 e.attach.set_state(state[k:k + e.attach.state_size], self.data)
                 k += e.attach.state_size
         mujoco.mj_forward(self.model, self.data)
+        if sleep:
+            self._restore_sleep(state[k:k + self.model.ntree + 2 * self.model.nv])
         self._mark_stage()
+
+    # --- island sleeping ---------------------------------------------------------------------------------------------
+    #: put resting kinematic trees to sleep (MuJoCo's ``mjENBL_SLEEP``; a task turns it on where it measured the
+    #: gain and the same success). Saved states then also carry the sleep state (``tree_asleep``) and the
+    #: accelerations sleeping dofs keep (``qacc``, ``qacc_smooth``; MuJoCo leaves them from the step the tree fell
+    #: asleep and they seed the solver once it wakes), so ``set_state`` stays exact.
+    sleep = False
+
+    def _sleep_enabled(self) -> bool:
+        return bool(self.model.opt.enableflags & mujoco.mjtEnableBit.mjENBL_SLEEP)
+
+    def _restore_sleep(self, saved: np.ndarray) -> None:
+        m, d = self.model, self.data
+        d.tree_asleep[:] = saved[:m.ntree].astype(np.int32)
+        _update_sleep(m, d)
+        mujoco.mj_forward(m, d)  # the sleeping trees keep what the all-awake pass computed at the same qpos
+        asleep = d.tree_asleep[m.dof_treeid] >= 0
+        d.qacc[asleep] = saved[m.ntree:m.ntree + m.nv][asleep]
+        d.qacc_smooth[asleep] = saved[m.ntree + m.nv:][asleep]
 
     def render(self, camera: str | None = None, width: int = 480, height: int = 360) -> np.ndarray:
         if self._render_rig is None:

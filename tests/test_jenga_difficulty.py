@@ -169,3 +169,27 @@ def test_no_early_failure_while_standing():
     env = _env()
     env.reset(2, "target")
     assert env.early_failure({"arm": None}) is None
+
+
+def test_sleeping_tower_restores_exactly_into_a_fresh_env():
+    """``physics="sleep"``: the resting tower falls asleep; a state saved mid-episode (sleep state included) and
+    restored into another env continues bit-identically, and the trees asleep at the save are asleep again."""
+    env = make_task("franka_jenga", cameras=(), physics="sleep")
+    assert env.model.opt.enableflags & mujoco.mjtEnableBit.mjENBL_SLEEP
+    env.reset(0, "target")
+    demo = env.make_demonstrator(0)
+    actions = [demo(env) for _ in range(14)]
+    for a in actions[:8]:
+        env.step(a)
+    saved, asleep = env.get_state(), env.data.tree_asleep.copy()
+    assert (asleep >= 0).sum() >= 10  # the tower blocks sleep while the whip is carried
+    for a in actions[8:]:
+        env.step(a)
+    end = env.get_state()
+    other = make_task("franka_jenga", cameras=(), physics="sleep")
+    other.reset(5, "target")
+    other.set_state(saved)
+    np.testing.assert_array_equal(other.data.tree_asleep, asleep)
+    for a in actions[8:]:
+        other.step(a)
+    np.testing.assert_array_equal(other.get_state(), end)

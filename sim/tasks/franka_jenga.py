@@ -66,8 +66,8 @@ START_TOOL_POS = np.array([0.45, 0.0, 0.5])
 #: gripper command while holding the handle (fully closed: the pads squeeze the 2 cm handle)
 HANDLE_GRIP = 1.0
 
-#: physics settings: name -> (timestep s, reset settle steps)
-PHYSICS = {"fast": (0.005, 40), "reference": (0.002, 100)}
+#: physics settings: name -> (timestep s, reset settle steps, island sleeping)
+PHYSICS = {"fast": (0.005, 40, False), "reference": (0.002, 100, False), "sleep": (0.005, 40, True)}
 
 #: (low, high) per whip / grip quantity and distribution (see the module doc)
 WHIP_RANGES = {
@@ -120,7 +120,7 @@ class FrankaJengaTask(FrankaTaskEnv):
         if physics not in PHYSICS:
             raise ValueError(f"physics must be one of {', '.join(PHYSICS)}, got {physics!r}")
         self.physics = physics
-        self.timestep, self.settle_steps = PHYSICS[physics]
+        self.timestep, self.settle_steps, self.sleep = PHYSICS[physics]
         self.margin = float(margin)
         self._tower_config = tower or TowerConfig()
         self._whip_config = whip or WhipConfig()
