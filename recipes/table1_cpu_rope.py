@@ -4,17 +4,20 @@
 1. ``softmimicgen record-source --task=franka_rope --num_demos=1 --seed=0 --cameras=false`` (the source demo),
 2. ``softmimicgen generate --task=franka_rope --num_demos=N --workers=1 --cameras=false --seed=0`` (N generated
    demos; the first n of them are the Table 2 subsets, the same demos whatever N),
-3. ``recipes/table1.py``: BC-RNN-GMM tiny (LSTM 2x64, batch 32) with a cosine learning-rate schedule on the
-   source demo vs on the generated demos, 3 seeds, every checkpoint on D' seeds 100000 + i.
+3. ``recipes/table1.py``: BC-RNN-GMM (the tiny preset with an LSTM of 2 x ``--hidden``, default 128; batch 32)
+   with a cosine learning-rate schedule, ``--steps`` (default 20,000) on the source demo vs on the generated demos,
+   3 seeds, every checkpoint on D' seeds 100000 + i (episodes of the task's 240 steps unless
+   ``--episode-length``); every rollout's failure reason lands in ``table1.md``.
 
-Steps 1-2 are skipped when their outputs exist. Usage::
+Steps 1-2 are skipped when their outputs exist. Usage (the defaults are the measured setting)::
 
     MENAGERIE_ROOT=... OMP_NUM_THREADS=1 nice -n 10 .venv/bin/python recipes/table1_cpu_rope.py \
-        [--out outputs/pol] [--demos 200] [--steps 10000] [--eval-freq 10000] [--n-episodes 50] \
-        [--source-episodes 20] [--source-steps 2000] [--seeds 0 1 2] [--schedule cosine] [--table2 50 100]
+        [--out outputs/pol] [--demos 100] [--steps 20000] [--eval-freq 20000] [--hidden 128] [--n-episodes 50] \
+        [--source-episodes 20] [--source-steps 2000] [--seeds 0 1 2] [--schedule cosine] [--set KEY=JSON ...] \
+        [--table2 50] [--table2-episodes N]
 
-``--table2 50 100`` also runs Table 2 (``recipes/table2.py``) on the first 50 / 100 demos with the same settings
-(the N-demo cell is the Table 1 run).
+``--table2 50`` also runs Table 2 (``recipes/table2.py``) on the first 50 demos with the same settings (the N-demo
+cell is the Table 1 run).
 """
 
 from __future__ import annotations
@@ -45,15 +48,22 @@ def cli(*args: str) -> None:
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", default="outputs/pol")
-    p.add_argument("--demos", type=int, default=200)
-    p.add_argument("--steps", type=int, default=10_000)
-    p.add_argument("--eval-freq", type=int, default=10_000)
+    p.add_argument("--demos", type=int, default=100)
+    p.add_argument("--steps", type=int, default=20_000)
+    p.add_argument("--eval-freq", type=int, default=20_000)
     p.add_argument("--n-episodes", type=int, default=50)
     p.add_argument("--source-episodes", type=int, default=20)
     p.add_argument("--source-steps", type=int, default=2000)
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--schedule", choices=["constant", "cosine"], default="cosine")
+    p.add_argument("--hidden", type=int, default=128, help="LSTM width (rnn_hidden_dim; the tiny preset: 64)")
+    p.add_argument("--set", dest="policy_set", action="append", default=[], metavar="KEY=JSON",
+                   help="extra policy override for every run (repeatable), e.g. --set rnn_hidden_dim=128")
+    p.add_argument("--episode-length", type=int, default=0,
+                   help="evaluation step limit (0 = the task's max_episode_steps, 240)")
     p.add_argument("--table2", type=int, nargs="*", default=[], help="Table 2 subsets besides --demos")
+    p.add_argument("--table2-episodes", type=int, default=None,
+                   help="rollouts per checkpoint for the Table 2 subsets (default: --n-episodes)")
     p.add_argument("--skip-table1", action="store_true")
     args = p.parse_args(argv)
     out = Path(args.out)
@@ -67,7 +77,10 @@ def main(argv: list[str] | None = None) -> None:
             "--seed=0")
     common = ["--profile", "cpu", "--steps", str(args.steps), "--eval-freq",
               str(args.eval_freq), "--n-episodes", str(args.n_episodes), "--task-kwargs", json.dumps({"cameras": []}),
-              "--seeds", *map(str, args.seeds), "--set", f"optimizer_lr_schedule={args.schedule}"]
+              "--seeds", *map(str, args.seeds), "--set", f"optimizer_lr_schedule={args.schedule}",
+              "--episode-length", str(args.episode_length), "--set", f"rnn_hidden_dim={args.hidden}"]
+    for item in args.policy_set:
+        common += ["--set", item]
     if not args.skip_table1:
         table1.main(["--task", "franka_rope", "--source", str(source), "--generated", str(generated),
                      "--policies", "bc_rnn_gmm", "--source-episodes", str(args.source_episodes),
@@ -78,7 +91,8 @@ def main(argv: list[str] | None = None) -> None:
         include = [f"{args.demos}={t1}"] if (t1 / "results.json").exists() else []
         table2.main(["--task", "franka_rope", "--generated", str(generated), "--subsets", *map(str, args.table2),
                      "--policy", "bc_rnn_gmm", "--output", str(out / "table2_rope"), "--plot",
-                     "docs/images/table2_rope.png", "--include", *include, *common])
+                     "docs/images/table2_rope.png", "--include", *include, *common,
+                     *(["--n-episodes", str(args.table2_episodes)] if args.table2_episodes else [])])
 
 
 if __name__ == "__main__":
