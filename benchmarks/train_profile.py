@@ -15,8 +15,10 @@ alike; medians of per-step times are reported, and the end-to-end / model-only r
     MENAGERIE_ROOT=... HF_HUB_OFFLINE=1 OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/train_profile.py \
         --dataset /tmp/p/gen [--presets bc_rnn_gmm_tiny diffusion_tiny bc_rnn_gmm_lowdim] [--json out.json]
 
-``--compare-update`` times only the fast path end to end, the update before the fused-optimizer change
-(:func:`legacy_update`) against the current one, interleaved, wall-clock and CPU time per step.
+``--compare-update`` times only the fast path end to end for code variants (``--variants``, see :data:`VARIANTS`:
+``legacy`` = before the fused optimizer, ``before`` = the GMM loss op by op and per-key gathers, ``now`` = the
+fused GMM head / NLL node and the precomputed batch windows, ``now_ftz`` = ``now`` with denormals flushed),
+interleaved, wall-clock and CPU time per step.
 """
 
 from __future__ import annotations
@@ -34,6 +36,8 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import torch  # noqa: E402
+
+_load_at_start = os.getloadavg()[0]
 
 from softmimicgen.fast_train import make_trainer, parse_train_config, train_flags  # noqa: E402
 
@@ -129,37 +133,59 @@ def legacy_update(trainer: Any, batch: dict[str, Any]) -> float:
     return float(loss.detach())
 
 
-def compare_update(preset: str, dataset: Path, rounds: int, steps: int, work: Path) -> dict[str, Any]:
-    """End-to-end fast-path steps (batch + update) of the old code vs the current one, interleaved in rounds on
-    two trainers with the same seed: wall-clock and process CPU time per step (medians over rounds)."""
+#: --compare-update variants: name -> (fused Adam, fused GMM loss, planned batch gather, flush denormals)
+VARIANTS: dict[str, tuple[bool, bool, bool, bool]] = {
+    "legacy": (False, False, False, False),  # before the fused-optimizer change (legacy_update)
+    "before": (True, False, False, False),  # fused Adam; GMM loss op by op, per-key gathers (commit 8e0c3b7)
+    "now": (True, True, True, False),  # + fused GMM head / NLL node, precomputed windows + one block gather
+    "now_ftz": (True, True, True, True),  # + torch.set_flush_denormal(True) during the round
+}
+
+
+def compare_update(preset: str, dataset: Path, rounds: int, steps: int, work: Path,
+                   variants: tuple[str, ...] = ("before", "now")) -> dict[str, Any]:
+    """End-to-end fast-path steps (batch + update) of code variants (:data:`VARIANTS`), interleaved in rounds on
+    one trainer per variant with the same seed: wall-clock and process CPU time per step (medians over rounds)."""
     from softmimicgen.policies.presets import policy_flags
 
     from softmimicgen.training import lowdim_input_features
 
     flags = policy_flags(preset, overrides={"input_features": lowdim_input_features(dataset)})
     cfg = parse_train_config(train_flags(dataset, flags, steps=10**6, seed=0, output_dir=work / preset))
-    old = make_trainer(cfg, fused=False)
-    new = make_trainer(cfg, fused=True)
-    runs = {"old": (old, lambda: legacy_update(old, old.next_batch())),
-            "new": (new, lambda: new.update(new.next_batch()))}
+    runs: dict[str, tuple[Any, Any, bool]] = {}
+    for name in variants:
+        fused_adam, fused_loss, planned, ftz = VARIANTS[name]
+        tr = make_trainer(cfg, fused=fused_adam)
+        if hasattr(tr.policy, "fused_loss"):
+            tr.policy.fused_loss = fused_loss
+
+        def fn(tr=tr, fused_adam=fused_adam, planned=planned):
+            batch = tr.next_batch() if planned else tr.frames.batch_reference(tr.order.next())
+            return tr.update(batch) if fused_adam else legacy_update(tr, batch)
+
+        runs[name] = (tr, fn, ftz)
     wall: dict[str, list[float]] = {k: [] for k in runs}
     cpu: dict[str, list[float]] = {k: [] for k in runs}
-    for _, fn in runs.values():
+    for _, fn, _ in runs.values():
         for _ in range(20):  # warm-up
             fn()
     for _ in range(rounds):
-        for name, (_, fn) in runs.items():
+        for name, (_, fn, ftz) in runs.items():
+            torch.set_flush_denormal(ftz)
             w0, c0 = time.perf_counter(), time.process_time()
             for _ in range(steps):
                 fn()
             wall[name].append((time.perf_counter() - w0) / steps)
             cpu[name].append((time.process_time() - c0) / steps)
-    out: dict[str, Any] = {"preset": preset, "frames": old.frames.num_frames, "rounds": rounds, "steps": steps,
-                           "fused_optimizer": new.fused_optimizer, "load": os.getloadavg()[0]}
+            torch.set_flush_denormal(False)
+    first = next(iter(runs.values()))[0]
+    out: dict[str, Any] = {"preset": preset, "frames": first.frames.num_frames, "rounds": rounds, "steps": steps,
+                           "variants": list(variants), "load_start": _load_at_start, "load": os.getloadavg()[0]}
     for name in runs:
         out[f"{name}_wall_steps_per_s"] = 1 / statistics.median(wall[name])
         out[f"{name}_cpu_steps_per_s"] = 1 / statistics.median(cpu[name])
         out[f"{name}_best_wall_steps_per_s"] = 1 / min(wall[name])
+        out[f"{name}_best_cpu_steps_per_s"] = 1 / min(cpu[name])
     return out
 
 
@@ -191,14 +217,17 @@ def main() -> None:
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--json", default=None)
     p.add_argument("--compare-update", action="store_true",
-                   help="only time the fast path's old vs current update (end to end, interleaved)")
+                   help="only time the fast path's code variants end to end, interleaved (--variants)")
+    p.add_argument("--variants", nargs="+", default=["before", "now"], choices=sorted(VARIANTS),
+                   help="--compare-update variants (default: before now)")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     rows = []
     if args.compare_update:
         with tempfile.TemporaryDirectory() as tmp:
             for preset in args.presets:
-                rows.append(compare_update(preset, args.dataset, args.rounds, args.steps, Path(tmp)))
+                rows.append(compare_update(preset, args.dataset, args.rounds, args.steps, Path(tmp),
+                                           tuple(args.variants)))
                 print(json.dumps(rows[-1]), flush=True)
         if args.json:
             Path(args.json).write_text(json.dumps(rows, indent=2))

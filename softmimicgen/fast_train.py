@@ -118,9 +118,70 @@ class InMemoryFrames:
         out = preprocessor(batch)
         for k in keys:
             self.data[k] = out[k].to(self.data[k].dtype).contiguous()
+        self._plan = None  # column blocks are rebuilt from the normalised columns
+
+    def _build_plan(self) -> None:
+        """Precompute what ``batch`` gathers: per delta window, every frame's (N, T) window rows and padding flags
+        (so a batch takes two lookups instead of the clamp arithmetic), and per window one (N, sum of widths)
+        column block of its float features (one gather for all of them; the keys are column slices of it)."""
+        windows: dict[tuple[int, ...], dict[str, Any]] = {}
+        rows = torch.arange(self.num_frames)
+        start, end = self.ep_start[:, None], self.ep_end[:, None]
+        for key in self.keys:
+            delta = self.delta_indices.get(key)
+            if delta is None:
+                continue
+            sig = tuple(delta.tolist())
+            if sig not in windows:
+                query = self.abs_index[rows, None] + delta[None, :]
+                pad = (query < start) | (query >= end)
+                windows[sig] = {"rows": self.abs_to_row[torch.minimum(torch.maximum(query, start), end - 1)],
+                                "pad": pad, "keys": []}
+            windows[sig]["keys"].append(key)
+        for win in windows.values():
+            cols = [self.data[k] for k in win["keys"]]
+            if len(cols) > 1 and all(c.dim() == 2 and c.dtype == cols[0].dtype for c in cols):
+                win["block"] = torch.cat(cols, dim=1)
+                edges = np.cumsum([0] + [c.shape[1] for c in cols]).tolist()
+                win["slices"] = dict(zip(win["keys"], zip(edges[:-1], edges[1:], strict=True), strict=True))
+        self._plan = windows
+        self._plain = [k for k in self.keys if k not in self.delta_indices]
+        index_cols = [k for k in INDEX_COLUMNS if k != "timestamp"]
+        self._index_block = torch.stack([self.data[k] for k in index_cols], dim=1)  # (N, 4) long
+        self._index_cols = index_cols
 
     def batch(self, rows: Tensor) -> dict[str, Any]:
-        """The collated sample of table rows ``rows`` (B,) (lerobot ``__getitem__`` + ``default_collate``)."""
+        """The collated sample of table rows ``rows`` (B,) (lerobot ``__getitem__`` + ``default_collate``): the
+        same tensors as :meth:`batch_reference` with fewer, larger gathers (window keys may be column views of
+        one block)."""
+        if getattr(self, "_plan", None) is None:
+            self._build_plan()
+        out: dict[str, Any] = {}
+        for key in self._plain:
+            out[key] = self.data[key][rows]
+        for win in self._plan.values():
+            q_rows = win["rows"][rows]
+            pad = win["pad"][rows]
+            block = win.get("block")
+            if block is not None:
+                gathered = block[q_rows]
+                for key, (lo, hi) in win["slices"].items():
+                    out[key] = gathered[..., lo:hi]
+                    out[f"{key}_is_pad"] = pad
+            else:
+                for key in win["keys"]:
+                    out[key] = self.data[key][q_rows]
+                    out[f"{key}_is_pad"] = pad
+        index = self._index_block[rows]
+        for i, key in enumerate(self._index_cols):
+            out[key] = index[:, i]
+        out["timestamp"] = self.data["timestamp"][rows]
+        task_idx = out["task_index"]
+        out["task"] = [self.tasks[0]] * len(rows) if len(self.tasks) == 1 else [self.tasks[i] for i in task_idx]
+        return out
+
+    def batch_reference(self, rows: Tensor) -> dict[str, Any]:
+        """:meth:`batch` computed directly (the windows clamped to the episode per call, one gather per key)."""
         out: dict[str, Any] = {}
         abs_idx = self.abs_index[rows]
         start, end = self.ep_start[rows, None], self.ep_end[rows, None]

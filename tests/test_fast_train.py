@@ -80,6 +80,33 @@ def test_fast_batches_and_losses_equal_lerobot(toy_data, tmp_path, preset, norma
     assert any(bool(ref["action_is_pad"].any()) for ref in reference)  # episode ends were sampled
 
 
+@pytest.mark.parametrize("preset", PRESETS)
+def test_planned_batch_equals_reference_gather(toy_data, tmp_path, preset):
+    """``InMemoryFrames.batch`` (precomputed windows, one gather per window block) returns the same tensors as
+    the direct per-key gather for any rows, episode ends included; and the BC-RNN-GMM fused loss equals the
+    autograd composition on such a batch."""
+    trainer = make_trainer(parse_train_config(_flags(toy_data, preset, tmp_path / "o")))
+    frames = trainer.frames
+    rows = torch.cat([torch.arange(frames.num_frames), torch.randint(0, frames.num_frames, (17,))])
+    got, ref = frames.batch(rows), frames.batch_reference(rows)
+    assert set(got) == set(ref)
+    for k, v in ref.items():
+        if isinstance(v, torch.Tensor):
+            assert got[k].dtype == v.dtype and torch.equal(got[k], v), k
+        else:
+            assert got[k] == v, k
+    if preset.startswith("bc_rnn_gmm"):
+        batch = trainer.next_batch()
+        policy = trainer.policy
+        fused, _ = policy.forward(batch)
+        policy.fused_loss = False
+        try:
+            reference, _ = policy.forward(batch)
+        finally:
+            policy.fused_loss = True
+        torch.testing.assert_close(fused, reference, rtol=1e-5, atol=1e-5)
+
+
 def test_fast_checkpoint_reloads_and_acts_identically(toy_data, tmp_path):
     from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 

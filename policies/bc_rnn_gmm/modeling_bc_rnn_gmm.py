@@ -151,6 +151,72 @@ def gmm_log_prob(means: Tensor, std: Tensor, logits: Tensor, actions: Tensor) ->
     return torch.logsumexp(comp + torch.log_softmax(logits, dim=-1), dim=-1)
 
 
+class _GMMHeadNLL(torch.autograd.Function):
+    """GMM head (three linear maps, tanh / softplus) + masked mean negative log-likelihood in one autograd node.
+
+    The same arithmetic as ``GMMHead.params`` followed by :func:`gmm_log_prob` and the masked mean of
+    ``BCRNNGMMPolicy.forward``, with the backward pass written out (mixture responsibilities instead of autograd
+    through log-sum-exp): one graph node instead of ~25 small ones, the tiny preset's step is mostly per-op
+    overhead. Values agree with the autograd composition to float rounding (``tests/test_gmm_fused.py``).
+
+    Inputs: hidden (N, D) (N = batch x time rows), the head's weights / biases, actions (N, A), valid (N,) 0/1
+    weights, ``num_modes`` K, ``min_std``. Outputs: the loss (scalar, nats) and the mean std (no gradient).
+    """
+
+    @staticmethod
+    def forward(ctx, hidden, w_mean, b_mean, w_scale, b_scale, w_logit, b_logit, actions, valid, num_modes, min_std):
+        n, a = actions.shape
+        weight = torch.cat([w_mean, w_scale, w_logit])
+        bias = torch.cat([b_mean, b_scale, b_logit])
+        pre = torch.addmm(bias, hidden, weight.t())  # (N, 2KA + K)
+        ka = num_modes * a
+        means = torch.tanh(pre[:, :ka]).reshape(n, num_modes, a)
+        pre_scale = pre[:, ka : 2 * ka]
+        std = (F.softplus(pre_scale) + min_std).reshape(n, num_modes, a)
+        log_w = torch.log_softmax(pre[:, 2 * ka :], dim=-1)
+        z = (actions.unsqueeze(-2) - means) / std  # (N, K, A)
+        comp = -0.5 * z.square().sum(-1) - std.log().sum(-1) - a * _HALF_LOG_2PI  # (N, K)
+        joint = comp + log_w
+        log_prob = torch.logsumexp(joint, dim=-1)  # (N,)
+        denom = valid.sum().clamp_min(1.0)
+        loss = -(log_prob * valid).sum() / denom
+        ctx.save_for_backward(hidden, weight, pre_scale, means, std, z, joint, log_prob, log_w, valid, denom)
+        ctx.split = (w_mean.shape[0], w_scale.shape[0], w_logit.shape[0])
+        std_mean = std.mean()
+        ctx.mark_non_differentiable(std_mean)
+        return loss, std_mean
+
+    @staticmethod
+    def backward(ctx, grad_loss, _grad_std):
+        hidden, weight, pre_scale, means, std, z, joint, log_prob, log_w, valid, denom = ctx.saved_tensors
+        n, k, a = means.shape
+        d_lp = (-grad_loss / denom) * valid  # (N,)
+        resp = torch.exp(joint - log_prob.unsqueeze(-1))  # (N, K): posterior over modes
+        d_comp = d_lp.unsqueeze(-1) * resp  # (N, K)
+        d_logits = d_comp - d_lp.unsqueeze(-1) * log_w.exp()
+        dc = d_comp.unsqueeze(-1)
+        d_means = dc * z / std  # d comp / d mean = z / std
+        d_std = dc * (z.square() - 1.0) / std  # d comp / d std = (z^2 - 1) / std
+        d_pre = torch.cat([(d_means * (1.0 - means.square())).reshape(n, k * a),
+                           (d_std.reshape(n, k * a) * torch.sigmoid(pre_scale)), d_logits], dim=1)
+        d_hidden = d_pre @ weight if ctx.needs_input_grad[0] else None
+        d_weight = d_pre.t() @ hidden
+        d_bias = d_pre.sum(0)
+        dw_m, dw_s, dw_l = d_weight.split(ctx.split)
+        db_m, db_s, db_l = d_bias.split(ctx.split)
+        return d_hidden, dw_m, db_m, dw_s, db_s, dw_l, db_l, None, None, None, None
+
+
+def gmm_head_nll(head: GMMHead, hidden: Tensor, actions: Tensor, valid: Tensor) -> tuple[Tensor, Tensor]:
+    """Masked mean NLL (nats) of ``actions`` (..., A) under ``head``'s GMM at ``hidden`` (..., D), ``valid`` (...)
+    0/1 weights; returns (loss, mean std). Equal to ``-(gmm_log_prob(*head.params(hidden), actions) * valid).sum()
+    / valid.sum().clamp_min(1)`` to float rounding, as one autograd node (:class:`_GMMHeadNLL`)."""
+    d, a = hidden.shape[-1], actions.shape[-1]
+    return _GMMHeadNLL.apply(hidden.reshape(-1, d), head.means.weight, head.means.bias, head.scales.weight,
+                             head.scales.bias, head.logits.weight, head.logits.bias, actions.reshape(-1, a),
+                             valid.reshape(-1).to(hidden.dtype), head.num_modes, head.min_std)
+
+
 class BCRNNGMMModel(nn.Module):
     """Encoder + LSTM + MLP + GMM head; operates on normalized tensors."""
 
@@ -193,6 +259,9 @@ class BCRNNGMMPolicy(PreTrainedPolicy):
 
     config_class = BCRNNGMMConfig
     name = "bc_rnn_gmm"
+    #: training loss through the fused head + NLL node (:func:`gmm_head_nll`); False: the autograd composition
+    #: ``gmm_log_prob(*head.params(...))`` (same values to float rounding; kept for tests and benchmarks)
+    fused_loss: bool = True
 
     def __init__(self, config: BCRNNGMMConfig, **kwargs: Any):
         super().__init__(config)
@@ -215,6 +284,20 @@ class BCRNNGMMPolicy(PreTrainedPolicy):
 
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
         """Negative log-likelihood of ``action`` (B, T, A) given observations (B, T, ...), mean over valid steps."""
+        if not self.fused_loss:
+            return self._forward_reference(batch)
+        features = self.model.encode_sequence(batch)
+        out, _ = self.model.rnn(features)
+        hidden = self.model.mlp(out)
+        actions = batch[ACTION]
+        pad = batch.get(f"{ACTION}_is_pad")
+        valid = hidden.new_ones(actions.shape[:-1]) if pad is None else (~pad.bool()).to(hidden.dtype)
+        # fused head + loss (one autograd node; = gmm_log_prob on self.model.head.params(hidden), masked mean)
+        loss, std_mean = gmm_head_nll(self.model.head, hidden, actions, valid)
+        return loss, {"log_likelihood": float(-loss.detach()), "std_mean": float(std_mean)}
+
+    def _forward_reference(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
+        """``forward`` through autograd op by op (the definition the fused path is tested against)."""
         features = self.model.encode_sequence(batch)
         (means, std, logits), _ = self.model(features)
         log_prob = gmm_log_prob(means, std, logits, batch[ACTION])  # (B, T)
