@@ -595,7 +595,8 @@ class ComposedTaskEnv(TaskEnv):
         extra += [e.attach.get_state() for e in self.eefs.values() if e.attach is not None]
         if self._sleep_enabled():
             d = self.data
-            extra += [d.tree_asleep.astype(float), d.qacc, d.qacc_smooth]
+            asleep = d.tree_asleep[self.model.dof_treeid] >= 0  # awake dofs: recomputed by the next step, saved as 0
+            extra += [d.tree_asleep.astype(float), np.where(asleep, d.qacc, 0.0), np.where(asleep, d.qacc_smooth, 0.0)]
         extra += [obj.model_state() for obj in self.scene_objects]
         return np.concatenate([phys, *extra])
 

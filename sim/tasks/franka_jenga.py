@@ -113,8 +113,12 @@ class FrankaJengaTask(FrankaTaskEnv):
     )})
 
     def __init__(self, margin: float = 0.01, tower: TowerConfig | None = None, whip: WhipConfig | None = None,
-                 physics: str = "fast", **kwargs) -> None:
-        """``physics``: ``"fast"`` (5 ms step, 10 substeps, reset settle 0.2 s) or ``"reference"`` (the settings
+                 physics: str = "sleep", **kwargs) -> None:
+        """``physics``: ``"sleep"`` (default: ``"fast"`` + MuJoCo island sleeping - the resting tower blocks drop
+        out of collision and the solve until the rod reaches them; generation on D', 30 attempts, 1 source, the
+        same attempts: pinch 27/30 either way at 0.70 instead of 0.84 CPU s per attempt, attach 23/30 vs 24/30 at
+        0.75 vs 0.90; saved states carry the sleep state, so ``set_state`` stays exact), ``"fast"`` (5 ms step,
+        10 substeps, reset settle 0.2 s) or ``"reference"`` (the settings
         before the speed work: 2 ms, 25 substeps, reset settle 100 steps = 0.2 s) for same-scene comparisons
         (``benchmarks/jenga_physics.py``)."""
         if physics not in PHYSICS:
