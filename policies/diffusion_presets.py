@@ -2,7 +2,10 @@
 
 ``paper``: Chi et al. 2023 (horizon 16, 2 observation steps, 8 action steps, U-Net 512/1024/2048, group norm,
 76x76 random crop, no ImageNet download, DDPM 100 steps for training and evaluation; no EMA: lerobot 0.6.1 has
-none). ``tiny``: a CPU model (U-Net 32/64, horizon 8, DDPM 50 steps, 12,000 training steps) for low-dim CPU runs.
+none). ``tiny``: a CPU model for low-dim CPU runs: U-Net 32/64, 2 observation steps, horizon 8, 4 actions executed per
+chunk, trained with DDPM (50 timesteps) for 12,000 steps of batch 32, evaluated with DDIM 10 steps (as good as the
+50-step DDPM chain on 20 franka_rope D' rollouts, 9/20 vs 10/20, at 0.4x the CPU time per rollout; see
+``configs/policy/diffusion_tiny.yaml`` and ``recipes/diffusion_cpu_rope.py``).
 """
 
 from __future__ import annotations

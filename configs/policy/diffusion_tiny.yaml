@@ -1,5 +1,9 @@
 # Diffusion Policy, tiny CPU setting (low-dim state + object nodes; ~0.26M parameters).
-# What it takes to learn franka_rope on CPU (measured 2026-12-15, 50 generated demos, 8 D' rollouts):
+# Settings: 2 observation steps, horizon 8 (0.4 s at 20 Hz), 4 actions executed per chunk, DDPM with 50 training
+# timesteps (squaredcos_cap_v2 betas, epsilon prediction, lerobot's defaults), lr 1e-3 with 50 warm-up steps and
+# cosine decay over the run (lerobot's diffusion scheduler preset).
+# What it takes to learn franka_rope on CPU (measured 2026-12-15 under the old rope success check, 50 generated demos,
+# 8 D' rollouts):
 #   12,000 steps (batch 32, ~40 passes over the data; ~15 min with `softmimicgen train` on a loaded 2-core VM)
 #   and the full 50-step DDPM chain at evaluation: 75% success. The same checkpoint with DDIM 10 steps: 37.5%,
 #   DDIM 5 steps (the old setting): 0%; 4,000 steps with DDPM 50: 0%.
@@ -20,9 +24,12 @@ policy:
   optimizer_lr: 0.001
   scheduler_warmup_steps: 50
   normalization_mapping: {VISUAL: MEAN_STD, STATE: MIN_MAX, ENV: MIN_MAX, ACTION: MIN_MAX}
+# Evaluation chain: DDIM 10 steps on the DDPM-50-trained model. Measured 2026-12-17 (strict rope success check, 100
+# generated demos, 12,000 steps, training seed 0, D' seeds 100000-100019): DDPM 50 10/20, DDIM 10 9/20 - equal
+# within noise - at 4.0 vs 10.2 CPU s per rollout (recipes/diffusion_cpu_rope.py, compare.json).
 eval_policy:
-  noise_scheduler_type: DDPM
-  num_inference_steps: 50
+  noise_scheduler_type: DDIM
+  num_inference_steps: 10
 batch_size: 32
 steps: 12000
 eval_freq: 4000

@@ -1,0 +1,31 @@
+"""The tiny Diffusion Policy preset: consistent windows, the training vs evaluation denoising chains."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+from softmimicgen.policies.diffusion_presets import diffusion_eval_flags, diffusion_eval_overrides, load_preset
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "recipes"))
+
+
+def test_tiny_windows_and_chains():
+    tiny = load_preset("diffusion_tiny").policy
+    # lerobot's rule: the last frames that cannot fill a horizon window are not sampled
+    assert tiny["drop_n_last_frames"] == tiny["horizon"] - tiny["n_action_steps"] - tiny["n_obs_steps"] + 1
+    assert tiny["noise_scheduler_type"] == "DDPM" and tiny["num_train_timesteps"] == 50
+    ev = diffusion_eval_overrides("tiny")
+    assert ev == {"noise_scheduler_type": "DDIM", "num_inference_steps": 10}
+    assert ev["num_inference_steps"] <= tiny["num_train_timesteps"]
+    assert diffusion_eval_flags("tiny") == ["--policy.noise_scheduler_type=DDIM", "--policy.num_inference_steps=10"]
+
+
+def test_recipe_chain_parsing():
+    from diffusion_cpu_rope import chain, chain_tag
+
+    assert chain("DDIM:10") == {"noise_scheduler_type": "DDIM", "num_inference_steps": 10}
+    assert chain_tag(chain("DDPM:50")) == "DDPM50"
+    with pytest.raises(SystemExit, match="DDPM:<steps>"):
+        chain("ddim10")
