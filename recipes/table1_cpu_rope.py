@@ -12,12 +12,12 @@
 Steps 1-2 are skipped when their outputs exist. Usage (the defaults are the measured setting)::
 
     MENAGERIE_ROOT=... OMP_NUM_THREADS=1 nice -n 10 .venv/bin/python recipes/table1_cpu_rope.py \
-        [--out outputs/pol] [--demos 100] [--steps 20000] [--eval-freq 20000] [--hidden 128] [--n-episodes 50] \
+        [--out outputs/pol] [--demos 200] [--steps 20000] [--eval-freq 20000] [--hidden 128] [--n-episodes 50] \
         [--source-episodes 20] [--source-steps 2000] [--seeds 0 1 2] [--schedule cosine] [--set KEY=JSON ...] \
-        [--table2 50] [--table2-episodes N]
+        [--table2 50 100] [--table2-episodes N]
 
-``--table2 50`` also runs Table 2 (``recipes/table2.py``) on the first 50 demos with the same settings (the N-demo
-cell is the Table 1 run).
+``--table2 50 100`` also runs Table 2 (``recipes/table2.py``) on the first 50 / 100 demos with the same settings
+(the N-demo cell is the Table 1 run).
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ def cli(*args: str) -> None:
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", default="outputs/pol")
-    p.add_argument("--demos", type=int, default=100)
+    p.add_argument("--demos", type=int, default=200)
     p.add_argument("--steps", type=int, default=20_000)
     p.add_argument("--eval-freq", type=int, default=20_000)
     p.add_argument("--n-episodes", type=int, default=50)
