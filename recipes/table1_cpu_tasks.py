@@ -18,7 +18,8 @@ its 95% Wilson interval, failure reasons, max over seeds and mean ± std) and ``
 
 ``--variant NAME --generated-only`` trains/evaluates only the generated-data row again (e.g. more steps) under
 ``<out>/<task>/NAME/`` and writes ``results_NAME.json`` / ``.md`` (a fix attempt beside the main row).
-``--dry-run`` prints the commands without running anything.
+``--data-only`` stops after the data (size the evaluation after timing it); ``--dry-run`` prints the commands
+without running anything.
 """
 
 from __future__ import annotations
@@ -59,6 +60,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--schedule", choices=["constant", "cosine"], default="cosine")
     p.add_argument("--variant", default=None, help="name of a second generated-data run (with --generated-only)")
     p.add_argument("--generated-only", action="store_true", help="skip the source-only row")
+    p.add_argument("--data-only", action="store_true", help="record the source and generate, then stop")
     p.add_argument("--dry-run", action="store_true")
     args = p.parse_args(argv)
     for name in ("demos", "steps", "n_episodes", "source_episodes", "source_steps"):
@@ -210,6 +212,8 @@ def main(argv: list[str] | None = None) -> dict:
     prov = json.loads(p["provenance"].read_text()) if p["provenance"].exists() else {}
     run_data_step("source", cmds["source"], p["source"], prov, p["provenance"])
     run_data_step("generated", cmds["generated"], p["generated"], prov, p["provenance"])
+    if args.data_only:
+        return {"provenance": prov}
     code, wall0, cpu0 = code_state(), time.time(), own_cpu_s() + child_cpu_s()
     if args.variant:
         import train_eval

@@ -66,3 +66,10 @@ def test_checkpoint_rows_wilson(recipe):
     assert (row["wins"], row["trials"], row["success"]) == (7, 10, 0.7)
     lo, hi = row["ci95"]
     assert 0.39 < lo < 0.40 and 0.89 < hi < 0.90  # Wilson 95% for 7/10: [0.397, 0.892]
+
+
+def test_data_only_stops_before_training(recipe, tmp_path, monkeypatch):
+    calls = []
+    monkeypatch.setattr(recipe, "run_data_step", lambda name, *a: calls.append(name))
+    out = recipe.main(["--task", "franka_cube_stack", "--out", str(tmp_path), "--data-only"])
+    assert calls == ["source", "generated"] and out == {"provenance": {}}
