@@ -110,7 +110,35 @@ def test_selfcollide_parameter_and_layers_stay_apart():
 
 
 def test_physics_presets():
-    fast, legacy = _env(), _env(physics="legacy")
+    fast, legacy = _env(physics="fast"), _env(physics="legacy")
     assert fast.model.opt.solver == mujoco.mjtSolver.mjSOL_CG and fast.model.opt.tolerance == pytest.approx(1e-5)
     assert legacy.model.opt.solver == mujoco.mjtSolver.mjSOL_NEWTON
     assert legacy.model.opt.tolerance == pytest.approx(1e-8)
+
+
+def test_defaults_by_grasp_mode():
+    """attach: 2.5 ms step and frictionless layers (towel condim 1, table contact keeps condim 3); pinch: unchanged."""
+    attach, pinch = _env(grasp_mode="attach"), _env(grasp_mode="pinch")
+    assert attach.physics == "step25" and attach.model.opt.timestep == pytest.approx(0.0025) and attach.n_substeps == 20
+    assert not attach.layer_friction and attach.model.flex_condim[attach.towel.flex_id] == 1
+    assert attach.settle_steps == 40  # 0.1 s, as at 2 ms
+    assert pinch.physics == "fast" and pinch.model.opt.timestep == pytest.approx(0.002) and pinch.layer_friction
+    assert pinch.model.flex_condim[pinch.towel.flex_id] == 3
+    assert _env(grasp_mode="attach", layer_friction=True).model.flex_condim[attach.towel.flex_id] == 3
+
+
+def test_frictionless_layers_fold_and_stay_apart():
+    """The attach default folds the scripted demo in D, the top layer resting on the bottom one (not through it)
+    and its table contacts still carrying friction (condim 3)."""
+    env = _env(grasp_mode="attach")
+    env.reset(0, "source")
+    demo = env.make_demonstrator(0)
+    while (action := demo(env)) is not None:
+        env.step(action)
+    assert env.is_success(), env.failure_reason()
+    low, median = env.layer_gap()
+    r = env.towel.config.radius
+    assert low > r and median > 1.5 * r
+    d = env.data
+    dims = {(int(d.contact.dim[i]), int(d.contact.geom[i][0] >= 0 or d.contact.geom[i][1] >= 0)) for i in range(d.ncon)}
+    assert (1, 0) in dims and (3, 1) in dims  # towel-towel frictionless, towel-table with friction

@@ -30,8 +30,19 @@ Scripted fold, physics + IK + control, no cameras, simulated seconds per CPU sec
 auto (= sap for a 2D flex) 1.3, sap 1.2, bvh 1.1; narrow (all pairs) ~1.4 in an earlier run at another load - so on by
 default (>= 1x real time on one core). It costs ~3x the physics of an episode after the fold (~2.7x more contacts).
 
-Physics (``physics``): ``"fast"`` (default) = CG solver at tolerance 1e-5 (the scripted demo's mirror distances agree
-with Newton to 0.1 mm; 1.35x faster); ``"legacy"`` = Newton at 1e-8 (the numbers before issue 14).
+Physics (``physics``, :data:`PHYSICS`): ``"fast"`` = CG solver at tolerance 1e-5, 2 ms step (the scripted demo's
+mirror distances agree with Newton to 0.1 mm; 1.35x faster than ``"legacy"`` = Newton at 1e-8, the numbers before
+issue 14); ``"step25"`` = the same at a 2.5 ms step (20 substeps); ``"fast_sleep"`` = ``"fast"`` with MuJoCo island
+sleeping (the resting towel drops out of the solve before the grasp); ``"coarse"`` = Newton 1e-5 at 5 ms (2.3x
+cheaper, but 14/20 instead of 20/20 generated attach attempts: not used). ``layer_friction=False`` gives the towel
+``condim`` 1: towel-towel (self) contacts are frictionless, one constraint row instead of four (pyramidal cone),
+while table and pad contacts keep condim 3 and their friction (MuJoCo takes the larger condim of a pair); the top
+layer then slides on after the release, so the demonstrator drops the corner without overshoot
+(``frictionless_overshoot`` 0; with the 3 cm the fold creased one diagonal off). Defaults by grasp mode: **attach
+``"step25"`` with frictionless layers** (generation on D', 1 source, the same 20 attempts: 20/20 either way at 3.39
+instead of 5.27 CPU s per attempt, 1.55x; frictionless alone 4.10, ``"fast_sleep"`` alone 4.67; layers still 8 mm
+apart), **pinch ``"fast"`` with layer friction** (unchanged: a 2.5 ms step, Newton or a 5 ms step each broke the
+scripted pinch fold on D seeds 0 / 5, and pinch generation was not remeasured with them).
 
 Distributions (unchanged by issue 14):
 
@@ -78,8 +89,12 @@ from ..spec import SubtaskSpec, TaskSpec
 TOWEL_CENTER = np.array([0.52, 0.0])
 FINGER_BODIES = ("panda/left_finger", "panda/right_finger")
 FINGER_JOINTS = ("panda/finger_joint1", "panda/finger_joint2")
-#: constraint solver settings by ``physics`` name: (solver, tolerance)
-PHYSICS = {"legacy": (mujoco.mjtSolver.mjSOL_NEWTON, 1e-8), "fast": (mujoco.mjtSolver.mjSOL_CG, 1e-5)}
+#: physics settings by ``physics`` name: (solver, tolerance, timestep s, island sleeping)
+PHYSICS = {"legacy": (mujoco.mjtSolver.mjSOL_NEWTON, 1e-8, 0.002, False),
+           "fast": (mujoco.mjtSolver.mjSOL_CG, 1e-5, 0.002, False),
+           "fast_sleep": (mujoco.mjtSolver.mjSOL_CG, 1e-5, 0.002, True),
+           "step25": (mujoco.mjtSolver.mjSOL_CG, 1e-5, 0.0025, False),
+           "coarse": (mujoco.mjtSolver.mjSOL_NEWTON, 1e-5, 0.005, False)}
 
 
 @register_task("franka_towel")
@@ -102,12 +117,20 @@ class FrankaTowelTask(FrankaTaskEnv):
 
     def __init__(self, fold_threshold: float = 0.02, towel: TowelConfig | None = None,
                  target_scale_range: tuple[float, float] = (0.85, 1.15), selfcollide: str | None = "auto",
-                 physics: str = "fast", release_clearance: float = 0.02, **kwargs) -> None:
+                 physics: str | None = None, release_clearance: float = 0.02, layer_friction: bool | None = None,
+                 **kwargs) -> None:
+        """``physics`` and ``layer_friction`` default by grasp mode (see the module doc): attach ``"step25"`` with
+        frictionless layers, pinch ``"fast"`` with friction between the layers."""
+        pinch = (kwargs.get("grasp_mode") or self.default_grasp_mode) == "pinch"
+        physics = physics or ("fast" if pinch else "step25")
         if physics not in PHYSICS:
             raise ValueError(f"physics must be one of {sorted(PHYSICS)}, got {physics!r}")
+        self.layer_friction = pinch if layer_friction is None else bool(layer_friction)
         self.fold_threshold = float(fold_threshold)
         self.target_scale_range = (float(target_scale_range[0]), float(target_scale_range[1]))
         self.physics = physics
+        self.timestep, self.sleep = PHYSICS[physics][2:]
+        self.settle_steps = int(round(0.1 / self.timestep))  # 0.1 s of settling after every reset
         self.release_clearance = float(release_clearance)
         config = towel or TowelConfig()
         if selfcollide is not None:
@@ -137,9 +160,13 @@ class FrankaTowelTask(FrankaTaskEnv):
     pad_solimp = (0.95, 0.99, 0.0001)
 
     def customize_spec(self, spec: mujoco.MjSpec) -> None:
-        solver, tolerance = PHYSICS[self.physics]
+        solver, tolerance = PHYSICS[self.physics][:2]
         spec.option.solver = solver
         spec.option.tolerance = tolerance
+        if not self.layer_friction:
+            # towel condim 1: towel-towel (self) contacts frictionless, 1 constraint row instead of 4; MuJoCo takes the
+            # larger condim of a pair, so table and pad contacts keep condim 3 and their friction
+            spec.flex("towel").condim = 1
         if self.grasp_mode != "pinch":
             return
         for name in FINGER_BODIES:
@@ -165,7 +192,8 @@ class FrankaTowelTask(FrankaTaskEnv):
         pts = towel.tented(center, yaw, height=rng.uniform(0.0, 0.02), position=rng.uniform(0.25, 0.75),
                            width=rng.uniform(0.1, 0.2), axis=int(rng.integers(2)), scale=scale)
         towel.set_vertices(self.data, pts)
-        mujoco.mj_step(self.model, self.data, nstep=150)  # let the ridge sag before the base class settles
+        # let the ridge sag for 0.3 s before the base class settles
+        mujoco.mj_step(self.model, self.data, nstep=int(round(0.3 / self.timestep)))
 
 
     # --- task -------------------------------------------------------------------------------------------------------
@@ -281,6 +309,8 @@ class FrankaTowelTask(FrankaTaskEnv):
                      "release_clearance_m": self.release_clearance,
                      "pad_contact": {"margin": self.pad_margin, "solref": list(self.pad_solref),
                                      "solimp": list(self.pad_solimp)} if self.grasp_mode == "pinch" else None})
+        if not self.layer_friction:  # only then: metadata of the default settings stays as before
+            meta["layer_friction"] = False
         return meta
 
     # --- scripted demonstrator --------------------------------------------------------------------------------------
@@ -298,6 +328,9 @@ class FrankaTowelTask(FrankaTaskEnv):
     #: arc and overshoot when the fold lands on a layer (self-collision) or is pinched
     layered_arc_height_ratio = 0.3
     layered_overshoot = 0.03
+    #: overshoot when the layers are frictionless (``layer_friction=False``): the top layer slides on, so the 3 cm
+    #: creased one diagonal off (D', seeds 0-1: mirror 50 mm); 0 folds them (8 mm)
+    frictionless_overshoot = 0.0
     #: tool height above the grasped corner vertex when pinching, metres
     pinch_lift = 0.0
     pinch_close_steps = 12
@@ -342,6 +375,8 @@ class FrankaTowelTask(FrankaTaskEnv):
             ratio, overshoot = self.arc_height_ratio, self.overshoot
         else:
             ratio, overshoot = self.layered_arc_height_ratio, self.layered_overshoot
+            if not self.layer_friction:
+                overshoot = self.frictionless_overshoot
         z0 = a[2] + lift
         dest = b[:2] + overshoot * diag
         dist = float(np.linalg.norm(dest - a[:2]))
