@@ -117,8 +117,8 @@ def run_cell(name: str, root: str, steps: int, n_episodes: int, seeds: list[int]
                                        eval_batch_size=args.eval_workers)
     overrides = dict(eval_spec.policy_overrides)
     records, episodes = [], []
-    for seed in seeds:
-        ckpt = ensure_trained(train_spec, seed, out / f"seed{seed}")
+    ckpts = {seed: ensure_trained(train_spec, seed, out / f"seed{seed}") for seed in seeds}  # all seeds, then eval
+    for seed, ckpt in ckpts.items():
         d_seeds = [args.eval_seed + i for i in range(n_episodes)]
         cache = out / f"seed{seed}" / f"rollouts_{steps}_{chain_tag(overrides)}.json"
         res = rollouts(ckpt, eval_spec, overrides, d_seeds, cache)
