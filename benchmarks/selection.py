@@ -18,7 +18,8 @@ spec is ``per_arm`` (a new choice per subtask).
 
 ``--source_distribution=target`` records the sources with the scripted demonstrator in the task's wide distribution
 (scene seeds from ``source_seed``, disjoint from the attempt seeds) instead of the narrow D: a source set with more
-variety, for when the narrow D makes every source alike.
+variety, for when the narrow D makes every source alike. ``--source_distribution=mixed``: the first source from D,
+the others from the wide distribution (a library where one source differs in kind from the rest).
 
 Analysis written with every setting: per attempt the registration cost of every source at the first subtask
 (the scene right after the reset, where the first choice is made), the cost rank of the chosen source, and simple
@@ -79,7 +80,8 @@ def record_sources(task: str, output: Path, num: int, seed: int, distribution: s
     """Record ``num`` successful scripted demos (cameras off) at ``output``; the scene seeds used.
 
     ``distribution="source"`` is ``softmimicgen record-source``; ``"target"`` runs the same scripted demonstrator
-    from ``reset(seed, "target")`` (the task's wide distribution) and writes the same dataset layout.
+    from ``reset(seed, "target")`` (the task's wide distribution) and writes the same dataset layout; ``"mixed"``:
+    episode 0 from the narrow D (scene seed ``seed``), the others from the wide distribution (seeds from ``seed``).
     """
     if distribution == "source":
         from softmimicgen.recording import record_source
@@ -91,14 +93,15 @@ def record_sources(task: str, output: Path, num: int, seed: int, distribution: s
     from softmimicgen.recording import camera_kwargs, make_frame, task_description
 
     env = make_task(task, **camera_kwargs(False, 84))
-    env.reset(seed, distribution)
+    env.reset(seed, distribution.replace("mixed", "target"))
     sidecar = {**env_sidecar(env), "kind": "source", "recorded_by": "scripted_demonstrator", "base_seed": seed,
                "grasp_mode": getattr(env, "grasp_mode", None), "distribution": distribution}
     seeds: list[int] = []
     with DatasetWriter(output, env.fps, dataset_features(env), sidecar=sidecar, overwrite=True) as writer:
         s = seed
         while len(seeds) < num and s < seed + 3 * num:
-            env.reset(s, distribution)
+            dist = "source" if distribution == "mixed" and not seeds else distribution.replace("mixed", "target")
+            env.reset(s, dist)
             demo = env.make_demonstrator(s)
             frames = []
             for _ in range(env.max_episode_steps):
@@ -108,8 +111,11 @@ def record_sources(task: str, output: Path, num: int, seed: int, distribution: s
                 frames.append(make_frame(env, action, s))
                 env.step(action)
             if frames and env.is_success():
-                writer.write_episode(frames, task_description(env), {"seed": s, "kind": "source"})
+                writer.write_episode(frames, task_description(env), {"seed": s, "kind": "source",
+                                                                     "distribution": dist})
                 seeds.append(s)
+                if dist != distribution:
+                    continue  # mixed: the wide-distribution episodes start from the same seed
             s += 1
     env.close()
     if len(seeds) < num:
@@ -367,7 +373,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--mode", default="soft")
     p.add_argument("--seed", type=int, default=0, help="generation seed (the attempts' D' scenes)")
     p.add_argument("--source_seed", type=int, default=0, help="scene seed of the first source demo")
-    p.add_argument("--source_distribution", default="source", choices=("source", "target"))
+    p.add_argument("--source_distribution", default="source", choices=("source", "target", "mixed"))
     p.add_argument("--select_source", default=None,
                    help="per_arm and/or shared, comma-separated: override the task spec's select_source (shared: "
                         "the first choice fixes the source episode "
