@@ -249,8 +249,9 @@ def run_setting(env, library: SourceLibrary, cfg: GenerationConfig, attempts: in
     return {"num_sources": n, "strategy": cfg.selection_strategy, "k": cfg.selection_k, "attempts": attempts,
             "successes": ok, "rate": ok / attempts, "wilson95": [lo, hi], "failures": fails,
             "success_by_first_cost_rank": {str(k): v for k, v in sorted(by_rank.items())},
-            "corr_cost_excess_success": point_biserial([r["first_cost_excess"] for r in records],
-                                                       [r["success"] for r in records]),
+            "corr_cost_excess_success": point_biserial(  # attempts whose first subtask got a source
+                [r["first_cost_excess"] for r in records if r["first_cost_excess"] is not None],
+                [r["success"] for r in records if r["first_cost_excess"] is not None]),
             "success_same_source": [sum(same), len(same)], "success_mixed_sources": [sum(mixed), len(mixed)],
             "wall_s": wall, "records": records}
 
