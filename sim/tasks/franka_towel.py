@@ -65,8 +65,9 @@ slower than 5 cm/s: ``towel_moving``.
 Measured (issue 14, defaults, ``benchmarks/towel_physics.py``; 1 source demo, ``soft``): generation on D' attach
 20/20 (first 20 attempts; before: 20/20 of the documented 57/60), pinch 29/30 (1 ``grasp_missed``). Scripted pinch
 demos in D: 7/20 - the open-loop demonstrator misses the corner when its yaw noise exceeds ~0.04 rad or lays it one
-diagonal too far (crease k = -1); recording keeps only successful demos. CPU per generated attempt: 5.9 s against
-2.4 s before (self-collision ~3x; CG and the shorter demonstrator alone make it 1.9x faster than before).
+diagonal too far (crease k = -1); recording keeps only successful demos. CPU per generated attempt (attach): 5.3-5.9 s
+with CG at 2 ms and layer friction, 3.4-4.1 s with the attach defaults (2.5 ms, frictionless layers), against
+2.4-2.6 s before issue 14 (self-collision ~3x; CG and the shorter demonstrator alone make it 1.9x faster).
 
 Failing fast: :meth:`FrankaTowelTask.is_grasping` reports the grasp to the generator's grasp monitor in both modes
 (pinch: None while the fingers still move faster than ``finger_settle_speed``, then whether both pads touch the
