@@ -114,8 +114,8 @@ def record_sources(task: str, output: Path, num: int, seed: int, distribution: s
                 writer.write_episode(frames, task_description(env), {"seed": s, "kind": "source",
                                                                      "distribution": dist})
                 seeds.append(s)
-                if dist != distribution:
-                    continue  # mixed: the wide-distribution episodes start from the same seed
+                if dist == "source" and distribution == "mixed":
+                    continue  # the wide-distribution episodes start from the same seed
             s += 1
     env.close()
     if len(seeds) < num:
