@@ -58,12 +58,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--source-steps", type=int, default=2000)
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--schedule", choices=["constant", "cosine"], default="cosine")
+    p.add_argument("--hidden", type=int, default=64, help="LSTM width (rnn_hidden_dim; the tiny preset's 64)")
     p.add_argument("--variant", default=None, help="name of a second generated-data run (with --generated-only)")
     p.add_argument("--generated-only", action="store_true", help="skip the source-only row")
     p.add_argument("--data-only", action="store_true", help="record the source and generate, then stop")
     p.add_argument("--dry-run", action="store_true")
     args = p.parse_args(argv)
-    for name in ("demos", "steps", "n_episodes", "source_episodes", "source_steps"):
+    for name in ("demos", "steps", "n_episodes", "source_episodes", "source_steps", "hidden"):
         if getattr(args, name) < 1:
             p.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     if args.eval_freq is not None and not 1 <= args.eval_freq <= args.steps:
@@ -100,7 +101,8 @@ def common_args(args: argparse.Namespace) -> list[str]:
     """recipes/table1.py / train_eval.py flags shared by both rows."""
     return ["--profile", "cpu", "--steps", str(args.steps), "--eval-freq", str(args.eval_freq or args.steps),
             "--n-episodes", str(args.n_episodes), "--task-kwargs", json.dumps({"cameras": []}),
-            "--seeds", *map(str, args.seeds), "--set", f"optimizer_lr_schedule={args.schedule}"]
+            "--seeds", *map(str, args.seeds), "--set", f"optimizer_lr_schedule={args.schedule}",
+            *(["--set", f"rnn_hidden_dim={args.hidden}"] if args.hidden != 64 else [])]
 
 
 def table1_argv(args: argparse.Namespace) -> list[str]:
