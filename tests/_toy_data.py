@@ -22,3 +22,18 @@ def toy_generated(source: Path, output: Path, num_demos: int = 3, seed: int = 0)
                     num_demos=num_demos, max_attempts=3 * num_demos, workers=0, show_progress=False)
     generate(run)
     return output
+
+
+def toy_bc_checkpoint(root: Path, num_demos: int, steps: int, batch_size: int, **overrides) -> Path:
+    """A bc_rnn_gmm_tiny checkpoint trained ``steps`` steps (fast path) on ``num_demos`` scripted toy_reach demos from
+    D'; ``overrides`` are extra policy config fields. Returns its ``pretrained_model`` directory."""
+    from softmimicgen.policies.presets import policy_flags
+
+    from softmimicgen.fast_train import fast_train, parse_train_config, train_flags
+    from softmimicgen.training import lowdim_input_features, record_scripted_dataset
+
+    data = record_scripted_dataset("toy_reach", root / "toy", num_demos, repo_id="local/toy", distribution="target")
+    flags = policy_flags("bc_rnn_gmm_tiny", overrides={"input_features": lowdim_input_features(data), **overrides})
+    fast_train(parse_train_config(train_flags(data, flags, steps=steps, seed=0, output_dir=root / "run",
+                                              batch_size=batch_size)))
+    return root / "run" / "checkpoints" / "last" / "pretrained_model"

@@ -14,14 +14,11 @@ from pathlib import Path
 
 import pytest
 import torch
-from softmimicgen.policies.presets import policy_flags
+from _toy_data import toy_bc_checkpoint
 
-from softmimicgen.fast_train import fast_train, parse_train_config, train_flags
 from softmimicgen.training import (
     EvalSpec,
     evaluate_checkpoint,
-    lowdim_input_features,
-    record_scripted_dataset,
     vector_eval,
 )
 
@@ -31,13 +28,7 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 @pytest.fixture(scope="module")
 def toy_checkpoint(tmp_path_factory) -> Path:
     """A BC-RNN-GMM trained 60 steps on 8 toy demos (stochastic enough that sampling matters)."""
-    root = tmp_path_factory.mktemp("evb")
-    data = record_scripted_dataset("toy_reach", root / "toy", 8, repo_id="local/toy", distribution="target")
-    flags = policy_flags("bc_rnn_gmm_tiny", overrides={"input_features": lowdim_input_features(data),
-                                                        "gmm_low_noise_eval": False})
-    fast_train(parse_train_config(train_flags(data, flags, steps=60, seed=0, output_dir=root / "run",
-                                              batch_size=16)))
-    return root / "run" / "checkpoints" / "last" / "pretrained_model"
+    return toy_bc_checkpoint(tmp_path_factory.mktemp("evb"), 8, steps=60, batch_size=16, gmm_low_noise_eval=False)
 
 
 def _episodes(info: dict) -> list[tuple[int, bool, torch.Tensor]]:

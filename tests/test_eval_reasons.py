@@ -11,17 +11,14 @@ import os
 from pathlib import Path
 
 import pytest
-from softmimicgen.policies.presets import policy_flags
+from _toy_data import toy_bc_checkpoint
 from softmimicgen.sim.tasks.toy_reach import ToyReachTask
 
-from softmimicgen.fast_train import fast_train, parse_train_config, train_flags
 from softmimicgen.training import (
     UNKNOWN_FAILURE,
     EvalSpec,
     evaluate_checkpoint,
-    lowdim_input_features,
     reason_counts,
-    record_scripted_dataset,
 )
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -29,12 +26,7 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 @pytest.fixture(scope="module")
 def toy_checkpoint(tmp_path_factory) -> Path:
-    root = tmp_path_factory.mktemp("reasons")
-    data = record_scripted_dataset("toy_reach", root / "toy", 4, repo_id="local/toy", distribution="target")
-    flags = policy_flags("bc_rnn_gmm_tiny", overrides={"input_features": lowdim_input_features(data)})
-    fast_train(parse_train_config(train_flags(data, flags, steps=30, seed=0, output_dir=root / "run",
-                                              batch_size=8)))
-    return root / "run" / "checkpoints" / "last" / "pretrained_model"
+    return toy_bc_checkpoint(tmp_path_factory.mktemp("reasons"), 4, steps=30, batch_size=8)
 
 
 def test_reason_counts():

@@ -53,7 +53,8 @@ def test_variant_runs_only_the_generated_row(recipe):
 
 @pytest.mark.parametrize("bad", [["--task", "franka_rope"], ["--task", "franka_towel", "--demos", "0"],
                                  ["--task", "franka_towel", "--eval-freq", "20000"],
-                                 ["--task", "franka_towel", "--variant", "x"]])
+                                 ["--task", "franka_towel", "--variant", "x"],
+                                 ["--task", "franka_cube_stack", "--hidden", "0"]])
 def test_bad_arguments_are_refused(recipe, bad):
     with pytest.raises(SystemExit):
         recipe.parse_args(bad)
@@ -73,3 +74,9 @@ def test_data_only_stops_before_training(recipe, tmp_path, monkeypatch):
     monkeypatch.setattr(recipe, "run_data_step", lambda name, *a: calls.append(name))
     out = recipe.main(["--task", "franka_cube_stack", "--out", str(tmp_path), "--data-only"])
     assert calls == ["source", "generated"] and out == {"provenance": {}}
+
+
+def test_hidden_passes_the_lstm_width(recipe):
+    argv = recipe.common_args(recipe.parse_args(["--task", "franka_cube_stack", "--hidden", "128"]))
+    assert "rnn_hidden_dim=128" in argv
+    assert not any("rnn_hidden_dim" in a for a in recipe.common_args(recipe.parse_args(["--task", "franka_jenga"])))
