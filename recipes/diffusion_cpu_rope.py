@@ -19,7 +19,11 @@ result does not depend on which other episodes run with it). Usage::
     MENAGERIE_ROOT=... OMP_NUM_THREADS=1 nice -n 10 .venv/bin/python recipes/diffusion_cpu_rope.py \\
         [--source outputs/pol/v2/rope_source] [--generated outputs/pol/v2/rope_gen100] \\
         [--out outputs/polspeed/diffusion_rope] [--seeds 0 1 2] [--steps 12000] [--n-episodes 50] \\
-        [--source-steps 2000] [--source-episodes 20] [--compare-episodes 20] [--plot docs/images/...png]
+        [--source-steps 2000] [--source-episodes 20] [--compare-episodes 20] [--plot docs/images/...png] \\
+        [--set horizon=16 n_action_steps=8 drop_n_last_frames=7]
+
+``--set KEY=VALUE``: policy config fields replacing the preset's (training, and so the saved checkpoint the
+evaluation loads); give each setting its own ``--out``, the cache does not know the settings.
 
 The data sets come from ``recipes/table1_cpu_rope.py`` (1 recorded source demo, 100 generated demos).
 """
@@ -58,6 +62,21 @@ def chain(spec: str) -> dict[str, Any]:
     if kind not in ("DDPM", "DDIM") or not steps.isdigit():
         raise SystemExit(f"a chain is DDPM:<steps> or DDIM:<steps>, got {spec!r}")
     return {"noise_scheduler_type": kind, "num_inference_steps": int(steps)}
+
+
+def parse_sets(items: list[str]) -> dict[str, Any]:
+    """``["horizon=16", "down_dims=[64,128]"]`` -> ``{"horizon": 16, "down_dims": [64, 128]}`` (values as JSON,
+    else the plain string): policy config fields replacing the preset's for training (and so for evaluation)."""
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise SystemExit(f"--set takes KEY=VALUE, got {item!r}")
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value
+    return out
 
 
 def chain_tag(overrides: dict[str, Any]) -> str:
@@ -114,7 +133,7 @@ def run_cell(name: str, root: str, steps: int, n_episodes: int, seeds: list[int]
     """Train + evaluate one Table 1 cell; returns run_seeds-style results (records, episodes, summary)."""
     train_spec, eval_spec = make_specs(root, TASK, "diffusion", "cpu", steps=steps, eval_freq=steps,
                                        n_episodes=n_episodes, task_kwargs={"cameras": []},
-                                       eval_batch_size=args.eval_workers)
+                                       eval_batch_size=args.eval_workers, policy_overrides=parse_sets(args.set))
     overrides = dict(eval_spec.policy_overrides)
     records, episodes = [], []
     ckpts = {seed: ensure_trained(train_spec, seed, out / f"seed{seed}") for seed in seeds}  # all seeds, then eval
@@ -133,7 +152,8 @@ def run_cell(name: str, root: str, steps: int, n_episodes: int, seeds: list[int]
 def compare_chains(args: argparse.Namespace, gen_out: Path) -> dict[str, Any]:
     """Success and CPU time per rollout of each ``--compare`` chain on the first seed's generated checkpoint."""
     train_spec, eval_spec = make_specs(args.generated, TASK, "diffusion", "cpu", steps=args.steps,
-                                       eval_freq=args.steps, task_kwargs={"cameras": []})
+                                       eval_freq=args.steps, task_kwargs={"cameras": []},
+                                       policy_overrides=parse_sets(args.set))
     seed = args.seeds[0]
     ckpt = ensure_trained(train_spec, seed, gen_out / f"seed{seed}")
     d_seeds = [args.eval_seed + i for i in range(args.compare_episodes)]
@@ -172,6 +192,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--only", choices=["train", "compare"], default=None,
                    help="stop after training the generated-data seeds / after the chain comparison")
     p.add_argument("--skip-source", action="store_true")
+    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="policy fields replacing the preset's, e.g. horizon=16 n_action_steps=8 drop_n_last_frames=7")
     p.add_argument("--plot", default="docs/images/table1_rope_diffusion.png")
     args = p.parse_args(argv)
     for root in (args.generated, *(() if args.skip_source else (args.source,))):
@@ -180,7 +202,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     out = Path(args.out)
     gen_out = out / "generated"
     if args.only == "train":
-        train_spec, _ = make_specs(args.generated, TASK, "diffusion", "cpu", steps=args.steps, eval_freq=args.steps)
+        train_spec, _ = make_specs(args.generated, TASK, "diffusion", "cpu", steps=args.steps, eval_freq=args.steps,
+                                   policy_overrides=parse_sets(args.set))
         for seed in args.seeds:
             ensure_trained(train_spec, seed, gen_out / f"seed{seed}")
         return {}

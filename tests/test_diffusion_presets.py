@@ -29,3 +29,13 @@ def test_recipe_chain_parsing():
     assert chain_tag(chain("DDPM:50")) == "DDPM50"
     with pytest.raises(SystemExit, match="DDPM:<steps>"):
         chain("ddim10")
+
+
+def test_recipe_set_parsing():
+    from diffusion_cpu_rope import parse_sets
+
+    assert parse_sets(["horizon=16", "down_dims=[64,128]", "noise_scheduler_type=DDIM"]) == {
+        "horizon": 16, "down_dims": [64, 128], "noise_scheduler_type": "DDIM"}
+    assert parse_sets([]) == {}
+    with pytest.raises(SystemExit, match="KEY=VALUE"):
+        parse_sets(["horizon"])
