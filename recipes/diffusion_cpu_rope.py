@@ -17,15 +17,17 @@ its D' seed and re-used: the built-in evaluation re-seeds every RNG with the epi
 result does not depend on which other episodes run with it). Usage::
 
     MENAGERIE_ROOT=... OMP_NUM_THREADS=1 nice -n 10 .venv/bin/python recipes/diffusion_cpu_rope.py \\
-        [--source outputs/pol/v2/rope_source] [--generated outputs/pol/v2/rope_gen100] \\
+        [--source outputs/ropepol/final/rope_source] [--generated outputs/ropepol/final/rope_gen200] \\
         [--out outputs/polspeed/diffusion_rope] [--seeds 0 1 2] [--steps 12000] [--n-episodes 50] \\
-        [--source-steps 2000] [--source-episodes 20] [--compare-episodes 20] [--plot docs/images/...png] \\
+        [--source-steps 2000] [--source-episodes 10] [--compare-episodes 20] [--plot docs/images/...png] \\
         [--set horizon=16 n_action_steps=8 drop_n_last_frames=7]
 
 ``--set KEY=VALUE``: policy config fields replacing the preset's (training, and so the saved checkpoint the
 evaluation loads); give each setting its own ``--out``, the cache does not know the settings.
 
-The data sets come from ``recipes/table1_cpu_rope.py`` (1 recorded source demo, 100 generated demos).
+The data sets come from ``recipes/table1_cpu_rope.py``: the defaults are the 2026-12-17 BC-RNN-GMM rope data (1
+recorded source demo, 200 generated demos, the [0, pi) wrist-yaw demonstrator); the earlier Diffusion rows used
+``outputs/pol/v2/rope_source`` / ``rope_gen100`` (100 demos, the older wrist-yaw wrap).
 """
 
 from __future__ import annotations
@@ -177,14 +179,14 @@ def compare_chains(args: argparse.Namespace, gen_out: Path) -> dict[str, Any]:
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--source", default="outputs/pol/v2/rope_source")
-    p.add_argument("--generated", default="outputs/pol/v2/rope_gen100")
+    p.add_argument("--source", default="outputs/ropepol/final/rope_source")
+    p.add_argument("--generated", default="outputs/ropepol/final/rope_gen200")
     p.add_argument("--out", default="outputs/polspeed/diffusion_rope")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--steps", type=int, default=12_000)
     p.add_argument("--n-episodes", type=int, default=50)
     p.add_argument("--source-steps", type=int, default=2000)
-    p.add_argument("--source-episodes", type=int, default=20)
+    p.add_argument("--source-episodes", type=int, default=10)
     p.add_argument("--eval-seed", type=int, default=100_000)
     p.add_argument("--eval-workers", type=int, default=1)
     p.add_argument("--compare", nargs="*", default=["DDPM:50", "DDIM:10"], help="chains to compare (KIND:STEPS)")
