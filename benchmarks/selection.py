@@ -197,8 +197,8 @@ def code_state() -> dict[str, Any]:
         if not f:
             continue
         path = Path(f).resolve()
-        if root not in path.parents or ".venv" in path.parts:
-            continue
+        if root not in path.parents or ".venv" in path.parts or not path.is_file():
+            continue  # (a module whose __file__ is relative and names no file, e.g. torch's "_ops.py")
         rel = path.relative_to(root).as_posix()
         data = path.read_bytes()
         blob = hashlib.sha1(b"blob %d\0" % len(data) + data).hexdigest()
