@@ -55,6 +55,7 @@ def plot_vs_demos(results: dict[int, dict], path: Path, title: str) -> Path:
     ax.plot(ns, [max(per[n]) for n in ns], "--", color="C3", label="max over seeds (paper)")
     ax.set_xscale("log")
     ax.set_xticks(ns, [str(n) for n in ns])
+    ax.minorticks_off()  # no stray log-scale minor labels (e.g. "6x10^1") between the subsets
     ax.set_xlabel("generated demos")
     ax.set_ylabel("success (%)")
     ax.set_ylim(0, 102)
