@@ -7,6 +7,11 @@
 #   12,000 steps (batch 32, ~40 passes over the data; ~15 min with `softmimicgen train` on a loaded 2-core VM)
 #   and the full 50-step DDPM chain at evaluation: 75% success. The same checkpoint with DDIM 10 steps: 37.5%,
 #   DDIM 5 steps (the old setting): 0%; 4,000 steps with DDPM 50: 0%.
+# Levers probed 2026-12-17 (strict check, one training seed 0, D' seeds 100000-100019, DDIM 10, 12,000 steps):
+#   100 demos (older wrist-yaw data) 9/20; 200 demos (outputs/ropepol/final/rope_gen200) 11/20; 200 demos with
+#   horizon 16 / 8 action steps (the paper's windows) 9/20 at 1.4x the training CPU - so the windows stay 8 / 4.
+#   3 seeds on the 200 demos (50 D' rollouts each): 40 / 42 / 52%, max 52, mean 44.7 +- 5.2
+#   (recipes/diffusion_cpu_rope.py, outputs/diffusion/gen200_h8_12k).
 policy:
   type: diffusion
   n_obs_steps: 2
