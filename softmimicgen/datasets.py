@@ -56,6 +56,11 @@ log = logging.getLogger(__name__)
 os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1 prints its whole config per video at the default level
 os.environ.setdefault("HF_DATASETS_DISABLE_PROGRESS_BARS", "1")  # one progress bar per run is ours, not per episode
 warnings.filterwarnings("ignore", message="Cannot enable progress bars")
+# Data-file size cap (MB) for merged datasets. LeRobot's ``aggregate_datasets`` appends each shard by reading the
+# current data file and writing it back whole, so below the cap a merge costs O(shards x file size): with LeRobot's
+# 100 MB default, 163 shards of a 500-demo cube run rewrote a file growing to 67 MB 163 times (~13 min of a 29-min
+# run). Rotating at 8 MB bounds every rewrite, so the merge is linear in the data written.
+MERGE_DATA_FILE_MB = 8.0
 VIDEO_BACKEND = "pyav"  # torchcodec needs system FFmpeg libraries that most CPU machines lack
 
 
@@ -517,7 +522,8 @@ def read_provenance(path: str | Path) -> list[dict[str, Any]]:
 # ----------------------------------------------------------------------------------------------------------------
 def merge_datasets(shards: Sequence[Path], output: Path, sidecar: dict[str, Any], repo_id: str | None = None,
                    before_rename=None) -> Path:
-    """Merge complete shard datasets (in the given order) into ``output`` with LeRobot's ``aggregate_datasets``.
+    """Merge complete shard datasets (in the given order) into ``output`` with LeRobot's ``aggregate_datasets``
+    (data files of at most about ``MERGE_DATA_FILE_MB``; a larger merge gets several files, as LeRobot rotates them).
 
     Provenance sidecars are concatenated with episode indices offset in the same order, so they stay aligned with
     the merged episodes. Writes into ``<output>.partial`` and renames when complete; ``before_rename(partial)`` can
@@ -535,7 +541,8 @@ def merge_datasets(shards: Sequence[Path], output: Path, sidecar: dict[str, Any]
     shard_ids = [f"local/{Path(s).name}" for s in shards]
     try:
         with quiet_lerobot():
-            aggregate_datasets(shard_ids, repo_id, roots=[Path(s) for s in shards], aggr_root=partial)
+            aggregate_datasets(shard_ids, repo_id, roots=[Path(s) for s in shards], aggr_root=partial,
+                               data_files_size_in_mb=MERGE_DATA_FILE_MB)
         rows: list[dict[str, Any]] = []
         for shard in shards:
             for row in read_provenance(shard):

@@ -86,6 +86,28 @@ def test_merge_keeps_order_and_provenance_and_cut(tmp_path):
     assert per_episode == {0: 10, 1: 11, 2: 20, 3: 21}  # the sidecar agrees with the frames after the merge
 
 
+def test_merge_rotates_data_files_and_keeps_every_frame(tmp_path, monkeypatch):
+    """With a tiny data-file cap the merge writes several data files (bounded rewrites); LeRobot reads them back as
+    one dataset with every frame in order."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    import softmimicgen.datasets as datasets_mod
+
+    shards = [_write(tmp_path / f"s{i}", [10 * i, 10 * i + 1]) for i in range(4)]
+    whole = merge_datasets(shards, tmp_path / "whole", {"task": "unit"})
+    monkeypatch.setattr(datasets_mod, "MERGE_DATA_FILE_MB", 1e-4)
+    rotated = merge_datasets(shards, tmp_path / "rotated", {"task": "unit"})
+    assert len(list((whole / "data").glob("*/*.parquet"))) == 1
+    assert len(list((rotated / "data").glob("*/*.parquet"))) > 1
+    assert check_dataset(rotated)["total_frames"] == 8 * 12
+    for key in ("observation.state", "datagen.scene_seed", "episode_index", "frame_index"):
+        np.testing.assert_array_equal(read_frames(rotated, [key])[key], read_frames(whole, [key])[key])
+    ds = LeRobotDataset("local/rotated", root=rotated)
+    assert ds.num_episodes == 8 and len(ds) == 96
+    assert [int(ds[i]["datagen.scene_seed"].reshape(-1)[0]) for i in (0, 12, 95)] == [0, 1, 31]
+    assert [r["seed"] for r in read_provenance(rotated)] == [0, 1, 10, 11, 20, 21, 30, 31]
+
+
 def test_strip_datagen_keeps_policy_columns_and_provenance(tmp_path):
     from softmimicgen.datasets import strip_datagen
 
