@@ -55,6 +55,9 @@ from softmimicgen.training import (  # noqa: E402
     train,
 )
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from train_eval import parse_overrides as parse_sets  # noqa: E402  (--set KEY=JSON, the recipes' one parser)
+
 TASK = "franka_rope"
 
 
@@ -64,21 +67,6 @@ def chain(spec: str) -> dict[str, Any]:
     if kind not in ("DDPM", "DDIM") or not steps.isdigit():
         raise SystemExit(f"a chain is DDPM:<steps> or DDIM:<steps>, got {spec!r}")
     return {"noise_scheduler_type": kind, "num_inference_steps": int(steps)}
-
-
-def parse_sets(items: list[str]) -> dict[str, Any]:
-    """``["horizon=16", "down_dims=[64,128]"]`` -> ``{"horizon": 16, "down_dims": [64, 128]}`` (values as JSON,
-    else the plain string): policy config fields replacing the preset's for training (and so for evaluation)."""
-    out: dict[str, Any] = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise SystemExit(f"--set takes KEY=VALUE, got {item!r}")
-        try:
-            out[key] = json.loads(value)
-        except json.JSONDecodeError:
-            out[key] = value
-    return out
 
 
 def chain_tag(overrides: dict[str, Any]) -> str:
