@@ -1,4 +1,8 @@
-"""Diffusion Policy (``diffusion_tiny``, cpu profile) on franka_rope in one command: the Table 1 Diffusion rows.
+"""Diffusion Policy (``diffusion_tiny``, cpu profile) on a Franka task in one command: the Table 1 Diffusion rows.
+
+``--task`` (default ``franka_rope``) picks the task the rollouts run in (its own episode limit
+``max_episode_steps`` and success check, as the BC-RNN-GMM rows) and the default data sets / output folder /
+picture of that task (``DEFAULTS``); ``--source`` / ``--generated`` / ``--out`` / ``--plot`` replace them.
 
 1. trains ``diffusion_tiny`` (U-Net 32/64, horizon 8, 2 observation steps, 4 action steps, DDPM with 50 training
    timesteps, batch 32, lr 1e-3 cosine) on the generated demos for every ``--seeds`` seed (``softmimicgen``'s
@@ -8,7 +12,8 @@
    per rollout),
 3. evaluates every checkpoint with the preset's evaluation chain (``eval_policy`` in
    ``configs/policy/diffusion_tiny.yaml``) on D' seeds ``100000 + i``: ``--n-episodes`` for the generated-data
-   runs, ``--source-episodes`` for the source-only runs (they fail, and failed rollouts run to the 240-step limit),
+   runs, ``--source-episodes`` for the source-only runs (they fail, and failed rollouts run to the task's step
+   limit: 240 control steps for the rope, 200 for the cube, Jenga and towel),
 4. writes ``table1.md`` / ``table1.json`` / ``compare.json`` into ``--out`` (per seed: success with a 95% Wilson
    interval; max over seeds as the paper's caption, mean ± std) and the bar chart ``--plot``.
 
@@ -17,17 +22,20 @@ its D' seed and re-used: the built-in evaluation re-seeds every RNG with the epi
 result does not depend on which other episodes run with it). Usage::
 
     MENAGERIE_ROOT=... OMP_NUM_THREADS=1 nice -n 10 .venv/bin/python recipes/diffusion_cpu_rope.py \\
-        [--source outputs/ropepol/final/rope_source] [--generated outputs/ropepol/final/rope_gen200] \\
-        [--out outputs/polspeed/diffusion_rope] [--seeds 0 1 2] [--steps 12000] [--n-episodes 50] \\
+        [--task franka_rope] [--source outputs/ropepol/final/rope_source] \\
+        [--generated outputs/ropepol/final/rope_gen200] [--out outputs/polspeed/diffusion_rope] \\
+        [--seeds 0 1 2] [--steps 12000] [--n-episodes 50] \\
         [--source-steps 2000] [--source-episodes 10] [--compare-episodes 20] [--plot docs/images/...png] \\
         [--set horizon=16 n_action_steps=8 drop_n_last_frames=7]
 
 ``--set KEY=VALUE``: policy config fields replacing the preset's (training, and so the saved checkpoint the
 evaluation loads); give each setting its own ``--out``, the cache does not know the settings.
 
-The data sets come from ``recipes/table1_cpu_rope.py``: the defaults are the 2026-12-17 BC-RNN-GMM rope data (1
+The rope's data sets come from ``recipes/table1_cpu_rope.py``: its defaults are the 2026-12-17 BC-RNN-GMM rope data (1
 recorded source demo, 200 generated demos, the [0, pi) wrist-yaw demonstrator); the earlier Diffusion rows used
-``outputs/pol/v2/rope_source`` / ``rope_gen100`` (100 demos, the older wrist-yaw wrap).
+``outputs/pol/v2/rope_source`` / ``rope_gen100`` (100 demos, the older wrist-yaw wrap). The cube's and Jenga's
+are the BC-RNN-GMM Table 1 rows' (``recipes/table1_cpu_tasks.py``: 500 / 100 generated demos); the towel has no
+default (pass ``--source`` / ``--generated``).
 """
 
 from __future__ import annotations
@@ -58,7 +66,16 @@ from softmimicgen.training import (  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from train_eval import parse_overrides as parse_sets  # noqa: E402  (--set KEY=JSON, the recipes' one parser)
 
-TASK = "franka_rope"
+# task -> (source, generated, out, plot): the data sets of that task's BC-RNN-GMM Table 1 rows
+DEFAULTS: dict[str, tuple[str | None, str | None, str, str]] = {
+    "franka_rope": ("outputs/ropepol/final/rope_source", "outputs/ropepol/final/rope_gen200",
+                    "outputs/polspeed/diffusion_rope", "docs/images/table1_rope_diffusion.png"),
+    "franka_cube_stack": ("outputs/franka/franka_cube_stack/source", "outputs/franka/franka_cube_stack/gen500",
+                          "outputs/diffusion/franka_cube_stack", "docs/images/table1_franka_cube_stack_diffusion.png"),
+    "franka_jenga": ("outputs/table1/franka_jenga/source", "outputs/table1/franka_jenga/gen100",
+                     "outputs/diffusion/franka_jenga", "docs/images/table1_franka_jenga_diffusion.png"),
+    "franka_towel": (None, None, "outputs/diffusion/franka_towel", "docs/images/table1_franka_towel_diffusion.png"),
+}
 
 
 def chain(spec: str) -> dict[str, Any]:
@@ -121,7 +138,7 @@ def rollouts(ckpt: Path, eval_spec: Any, overrides: dict[str, Any], seeds: list[
 def run_cell(name: str, root: str, steps: int, n_episodes: int, seeds: list[int], out: Path,
              args: argparse.Namespace) -> dict[str, Any]:
     """Train + evaluate one Table 1 cell; returns run_seeds-style results (records, episodes, summary)."""
-    train_spec, eval_spec = make_specs(root, TASK, "diffusion", "cpu", steps=steps, eval_freq=steps,
+    train_spec, eval_spec = make_specs(root, args.task, "diffusion", "cpu", steps=steps, eval_freq=steps,
                                        n_episodes=n_episodes, task_kwargs={"cameras": []},
                                        eval_batch_size=args.eval_workers, policy_overrides=parse_sets(args.set))
     overrides = dict(eval_spec.policy_overrides)
@@ -141,7 +158,7 @@ def run_cell(name: str, root: str, steps: int, n_episodes: int, seeds: list[int]
 
 def compare_chains(args: argparse.Namespace, gen_out: Path) -> dict[str, Any]:
     """Success and CPU time per rollout of each ``--compare`` chain on the first seed's generated checkpoint."""
-    train_spec, eval_spec = make_specs(args.generated, TASK, "diffusion", "cpu", steps=args.steps,
+    train_spec, eval_spec = make_specs(args.generated, args.task, "diffusion", "cpu", steps=args.steps,
                                        eval_freq=args.steps, task_kwargs={"cameras": []},
                                        policy_overrides=parse_sets(args.set))
     seed = args.seeds[0]
@@ -165,11 +182,14 @@ def compare_chains(args: argparse.Namespace, gen_out: Path) -> dict[str, Any]:
     return {"seed": seed, "checkpoint": str(ckpt), "d_seeds": [d_seeds[0], d_seeds[-1]], "chains": out}
 
 
-def main(argv: list[str] | None = None) -> dict[str, Any]:
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """The command line, with ``--source`` / ``--generated`` / ``--out`` / ``--plot`` filled from ``DEFAULTS``."""
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--source", default="outputs/ropepol/final/rope_source")
-    p.add_argument("--generated", default="outputs/ropepol/final/rope_gen200")
-    p.add_argument("--out", default="outputs/polspeed/diffusion_rope")
+    p.add_argument("--task", choices=sorted(DEFAULTS), default="franka_rope",
+                   help="the task the rollouts run in; picks the defaults of --source/--generated/--out/--plot")
+    p.add_argument("--source", default=None, help="source-demo LeRobotDataset (default: the task's, DEFAULTS)")
+    p.add_argument("--generated", default=None, help="generated-demo LeRobotDataset (default: the task's)")
+    p.add_argument("--out", default=None, help="results and cache folder (default: the task's)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--steps", type=int, default=12_000)
     p.add_argument("--n-episodes", type=int, default=50)
@@ -184,16 +204,29 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--skip-source", action="store_true")
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                    help="policy fields replacing the preset's, e.g. horizon=16 n_action_steps=8 drop_n_last_frames=7")
-    p.add_argument("--plot", default="docs/images/table1_rope_diffusion.png")
+    p.add_argument("--plot", default=None, help="bar chart path (default: the task's)")
     args = p.parse_args(argv)
+    for name, default in zip(("source", "generated", "out", "plot"), DEFAULTS[args.task], strict=True):
+        if getattr(args, name) is None:
+            setattr(args, name, default)
+    for name in ("generated", *(() if args.skip_source else ("source",))):
+        if getattr(args, name) is None:
+            raise SystemExit(f"--{name} is needed for {args.task} (no default data set)")
+    return args
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    args = parse_args(argv)
+    rope = args.task == "franka_rope"
+    maker = "recipes/table1_cpu_rope.py" if rope else f"recipes/table1_cpu_tasks.py --task {args.task}"
     for root in (args.generated, *(() if args.skip_source else (args.source,))):
         if not Path(root, "meta", "info.json").exists():
-            raise SystemExit(f"no LeRobotDataset at {root}: run recipes/table1_cpu_rope.py first")
+            raise SystemExit(f"no LeRobotDataset at {root}: run {maker} first")
     out = Path(args.out)
     gen_out = out / "generated"
     if args.only == "train":
-        train_spec, _ = make_specs(args.generated, TASK, "diffusion", "cpu", steps=args.steps, eval_freq=args.steps,
-                                   policy_overrides=parse_sets(args.set))
+        train_spec, _ = make_specs(args.generated, args.task, "diffusion", "cpu", steps=args.steps,
+                                   eval_freq=args.steps, policy_overrides=parse_sets(args.set))
         for seed in args.seeds:
             ensure_trained(train_spec, seed, gen_out / f"seed{seed}")
         return {}
@@ -203,12 +236,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         (out / "compare.json").write_text(json.dumps(comparison, indent=2))
     if args.only == "compare":
         return comparison
-    results = {f"{TASK} / generated ({Path(args.generated).name}) / diffusion":
+    task = args.task
+    results = {f"{task} / generated ({Path(args.generated).name}) / diffusion":
                run_cell("generated", args.generated, args.steps, args.n_episodes, args.seeds, gen_out, args)}
     if not args.skip_source:
-        results[f"{TASK} / source (1 demo) / diffusion"] = run_cell(
+        results[f"{task} / source (1 demo) / diffusion"] = run_cell(
             "source", args.source, args.source_steps, args.source_episodes, args.seeds, out / "source", args)
-    title = f"Table 1 ({TASK}, cpu profile, diffusion_tiny, seeds {args.seeds})"
+    title = f"Table 1 ({task}, cpu profile, diffusion_tiny, seeds {args.seeds})"
     md = markdown_table_ci(results, title=title)
     (out / "table1.md").write_text(md)
     (out / "table1.json").write_text(json.dumps({"results": results, "compare": comparison,

@@ -39,3 +39,16 @@ def test_recipe_set_parsing():
     assert parse_sets([]) == {}
     with pytest.raises(SystemExit, match="KEY=VALUE"):
         parse_sets(["horizon"])
+
+
+def test_recipe_task_defaults():
+    from diffusion_cpu_rope import parse_args
+
+    rope = parse_args([])  # the rope's defaults are unchanged
+    assert (rope.task, rope.generated, rope.out) == (
+        "franka_rope", "outputs/ropepol/final/rope_gen200", "outputs/polspeed/diffusion_rope")
+    cube = parse_args(["--task", "franka_cube_stack", "--out", "x"])
+    assert cube.generated.endswith("franka_cube_stack/gen500") and cube.out == "x"
+    assert cube.plot == "docs/images/table1_franka_cube_stack_diffusion.png"
+    with pytest.raises(SystemExit, match="--generated is needed for franka_towel"):
+        parse_args(["--task", "franka_towel"])
