@@ -14,7 +14,12 @@ its 95% Wilson interval, failure reasons, max over seeds and mean ± std) and ``
 
     MENAGERIE_ROOT=... OMP_NUM_THREADS=1 nice -n 10 .venv/bin/python recipes/table1_cpu_tasks.py \
         --task franka_cube_stack [--out outputs/table1] [--demos 100] [--steps 10000] [--eval-freq 10000] \
-        [--n-episodes 50] [--source-episodes 50] [--source-steps 2000] [--seeds 0 1 2] [--schedule cosine]
+        [--n-episodes 50] [--source-episodes 50] [--source-steps 2000] [--seeds 0 1 2] [--schedule cosine] \
+        [--set KEY=JSON ...]
+
+``--set KEY=JSON`` (repeatable) is a policy config override for both rows, passed to train_eval's ``--set`` after the
+recipe's own (``optimizer_lr_schedule``, ``rnn_hidden_dim``), so it wins: e.g. ``--set seq_length=20 --set
+rnn_horizon=20``.
 
 ``--variant NAME --generated-only`` trains/evaluates only the generated-data row again (e.g. more steps) under
 ``<out>/<task>/NAME/`` and writes ``results_NAME.json`` / ``.md`` (a fix attempt beside the main row).
@@ -59,6 +64,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--schedule", choices=["constant", "cosine"], default="cosine")
     p.add_argument("--hidden", type=int, default=64, help="LSTM width (rnn_hidden_dim; the tiny preset's 64)")
+    p.add_argument("--set", dest="policy_set", action="append", default=[], metavar="KEY=JSON",
+                   help="policy config override passed to train_eval's --set (repeatable, after the recipe's own, "
+                   "so it wins), e.g. --set seq_length=20 --set rnn_horizon=20")
     p.add_argument("--variant", default=None, help="name of a second generated-data run (with --generated-only)")
     p.add_argument("--generated-only", action="store_true", help="skip the source-only row")
     p.add_argument("--data-only", action="store_true", help="record the source and generate, then stop")
@@ -69,6 +77,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
             p.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     if args.eval_freq is not None and not 1 <= args.eval_freq <= args.steps:
         p.error(f"--eval-freq must be in [1, --steps={args.steps}], got {args.eval_freq}")
+    import train_eval  # the recipes' one KEY=JSON parser: a bad --set fails here, before any data is made
+
+    try:
+        train_eval.parse_overrides(args.policy_set)
+    except SystemExit as e:
+        p.error(str(e))
     if args.variant is not None and not args.generated_only:
         p.error("--variant needs --generated-only (the source-only row is the main run's)")
     return args
@@ -102,7 +116,8 @@ def common_args(args: argparse.Namespace) -> list[str]:
     return ["--profile", "cpu", "--steps", str(args.steps), "--eval-freq", str(args.eval_freq or args.steps),
             "--n-episodes", str(args.n_episodes), "--task-kwargs", json.dumps({"cameras": []}),
             "--seeds", *map(str, args.seeds), "--set", f"optimizer_lr_schedule={args.schedule}",
-            *(["--set", f"rnn_hidden_dim={args.hidden}"] if args.hidden != 64 else [])]
+            *(["--set", f"rnn_hidden_dim={args.hidden}"] if args.hidden != 64 else []),
+            *[a for item in args.policy_set for a in ("--set", item)]]
 
 
 def table1_argv(args: argparse.Namespace) -> list[str]:

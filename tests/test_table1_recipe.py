@@ -80,3 +80,19 @@ def test_hidden_passes_the_lstm_width(recipe):
     argv = recipe.common_args(recipe.parse_args(["--task", "franka_cube_stack", "--hidden", "128"]))
     assert "rnn_hidden_dim=128" in argv
     assert not any("rnn_hidden_dim" in a for a in recipe.common_args(recipe.parse_args(["--task", "franka_jenga"])))
+
+
+def test_set_passes_policy_overrides_after_the_recipes_own(recipe):
+    args = recipe.parse_args(["--task", "franka_jenga", "--hidden", "128", "--set", "seq_length=20",
+                              "--set", "rnn_horizon=20", "--set", "optimizer_lr_schedule=constant",
+                              "--variant", "v", "--generated-only"])
+    argv = recipe.variant_argv(args)
+    sets = [argv[i + 1] for i, a in enumerate(argv) if a == "--set"]
+    assert sets == ["optimizer_lr_schedule=cosine", "rnn_hidden_dim=128", "seq_length=20", "rnn_horizon=20",
+                    "optimizer_lr_schedule=constant"]
+    import train_eval  # the parser train_eval applies: later --set wins, JSON values
+    assert train_eval.parse_overrides(sets) == {"optimizer_lr_schedule": "constant", "rnn_hidden_dim": 128,
+                                                "seq_length": 20, "rnn_horizon": 20}
+    assert sets == [recipe.table1_argv(args)[i + 1] for i, a in enumerate(recipe.table1_argv(args)) if a == "--set"]
+    with pytest.raises(SystemExit):
+        recipe.parse_args(["--task", "franka_jenga", "--set", "seq_length"])
