@@ -1,7 +1,7 @@
 """franka_jenga: scripted demo success, generation success and cost per attempt, per grasp mode and physics setting.
 
     python benchmarks/jenga_physics.py [--grasp_modes=pinch,attach] [--modes=soft] [--attempts=60] \
-        [--demo_seeds=20] [--physics=fast,reference]
+        [--demo_seeds=20] [--physics=fast,reference] [--settle=still]
 
 For each grasp mode: the scripted demonstrator on seeds ``0..demo_seeds-1`` in D (success, CPU seconds per demo);
 one source demo (D, seed 0, recorded with the first ``--physics`` setting) and, for each physics setting
@@ -9,7 +9,9 @@ one source demo (D, seed 0, recorded with the first ``--physics`` setting) and, 
 settings before the speed work, 2 ms / 25 substeps) and generation mode, ``--attempts`` generation attempts on D'
 (``run_attempt``, cameras off, nothing written): success, failure reasons, CPU seconds per attempt and successful
 demos per CPU core-hour (attempt CPU time only: no start-up, dataset writing or merge). Settings alternate attempt by
-attempt, so load changes hit them alike. Prints Markdown tables; ``--output`` gets a JSON copy.
+attempt, so load changes hit them alike. ``--settle`` picks the demonstrator's settle before the sweep (``still``:
+the default; ``creep``: see :class:`~softmimicgen.sim.tasks.franka_jenga.FrankaJengaTask`) for the scripted demos and
+the source demo. Prints Markdown tables; ``--output`` gets a JSON copy.
 """
 
 from __future__ import annotations
@@ -35,9 +37,9 @@ from softmimicgen.source import load_source  # noqa: E402
 TASK = "franka_jenga"
 
 
-def scripted(grasp_mode: str, seeds: int) -> dict:
+def scripted(grasp_mode: str, seeds: int, settle: str = "still") -> dict:
     """Scripted demonstrator in D on seeds 0..seeds-1."""
-    env = make_task(TASK, cameras=(), grasp_mode=grasp_mode)
+    env = make_task(TASK, cameras=(), grasp_mode=grasp_mode, settle=settle)
     ok, fails, cpu = 0, Counter(), 0.0
     for seed in range(seeds):
         t0 = time.process_time()
@@ -53,10 +55,12 @@ def scripted(grasp_mode: str, seeds: int) -> dict:
     return {"success": ok, "seeds": seeds, "failures": dict(fails), "cpu_s_per_demo": cpu / max(seeds, 1)}
 
 
-def generation(grasp_mode: str, modes: list[str], physics: list[str], attempts: int, workdir: Path) -> dict:
+def generation(grasp_mode: str, modes: list[str], physics: list[str], attempts: int, workdir: Path,
+               settle: str = "still") -> dict:
     """Attempts on D' per (generation mode, physics), interleaved attempt by attempt."""
     source = workdir / f"source_{grasp_mode}"
-    record_source(TASK, source, num_demos=1, seed=0, cameras=False, show_progress=False, grasp_mode=grasp_mode)
+    record_source(TASK, source, num_demos=1, seed=0, cameras=False, show_progress=False, grasp_mode=grasp_mode,
+                  task_kwargs={"settle": settle} if settle != "still" else None)
     runs = {}
     for mode in modes:
         for ph in physics:
@@ -91,6 +95,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--physics", default="fast,reference")
     p.add_argument("--attempts", type=int, default=60)
     p.add_argument("--demo_seeds", type=int, default=20)
+    p.add_argument("--settle", choices=["still", "creep"], default="still",
+                   help="the scripted demonstrator's settle before the sweep (scripted demos and the source demo)")
     p.add_argument("--output", default="")
     args = p.parse_args(argv)
     results: dict = {"settings": vars(args), "uptime_start": os.getloadavg(), "grasp_modes": {}}
@@ -98,13 +104,13 @@ def main(argv: list[str] | None = None) -> int:
         for gm in args.grasp_modes.split(","):
             r = results["grasp_modes"][gm] = {}
             if args.demo_seeds:
-                r["scripted"] = scripted(gm, args.demo_seeds)
+                r["scripted"] = scripted(gm, args.demo_seeds, args.settle)
                 s = r["scripted"]
                 print(f"{gm} scripted (D): {s['success']}/{s['seeds']} {s['failures']} "
                       f"{s['cpu_s_per_demo']:.2f} CPU s/demo", flush=True)
             if args.attempts:
                 r["generation"] = generation(gm, args.modes.split(","), args.physics.split(","), args.attempts,
-                                             Path(tmp))
+                                             Path(tmp), args.settle)
                 for key, g in r["generation"].items():
                     print(f"{gm} {key}: {g['success']}/{g['attempts']} {g['failures']} "
                           f"{g['cpu_s_per_attempt']:.2f} CPU s/attempt", flush=True)

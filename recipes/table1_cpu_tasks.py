@@ -23,8 +23,9 @@ rnn_horizon=20``.
 
 ``--variant NAME --generated-only`` trains/evaluates only the generated-data row again (e.g. more steps) under
 ``<out>/<task>/NAME/`` and writes ``results_NAME.json`` / ``.md`` (a fix attempt beside the main row).
-``--data-only`` stops after the data (size the evaluation after timing it); ``--dry-run`` prints the commands
-without running anything.
+``--source-task-kwargs JSON`` records the source demo with these task constructor kwargs (e.g. ``'{"settle":
+"creep"}'`` for Jenga; use a new ``--out``: existing data are reused). ``--data-only`` stops after the data (size
+the evaluation after timing it); ``--dry-run`` prints the commands without running anything.
 """
 
 from __future__ import annotations
@@ -67,6 +68,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--set", dest="policy_set", action="append", default=[], metavar="KEY=JSON",
                    help="policy config override passed to train_eval's --set (repeatable, after the recipe's own, "
                    "so it wins), e.g. --set seq_length=20 --set rnn_horizon=20")
+    p.add_argument("--source-task-kwargs", type=json.loads, default=None, metavar="JSON",
+                   help='task constructor kwargs for recording the source demo (record-source --task_kwargs), e.g. '
+                   '\'{"settle": "creep"}\' for franka_jenga\'s demonstrator without the motionless pause')
     p.add_argument("--variant", default=None, help="name of a second generated-data run (with --generated-only)")
     p.add_argument("--generated-only", action="store_true", help="skip the source-only row")
     p.add_argument("--data-only", action="store_true", help="record the source and generate, then stop")
@@ -83,6 +87,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         train_eval.parse_overrides(args.policy_set)
     except SystemExit as e:
         p.error(str(e))
+    if args.source_task_kwargs is not None and not isinstance(args.source_task_kwargs, dict):
+        p.error(f"--source-task-kwargs must be a JSON object, got {args.source_task_kwargs!r}")
     if args.variant is not None and not args.generated_only:
         p.error("--variant needs --generated-only (the source-only row is the main run's)")
     return args
@@ -104,7 +110,8 @@ def data_commands(args: argparse.Namespace) -> dict[str, list[str]]:
     p = paths(args)
     return {
         "source": [cli_exe(), "record-source", f"--task={args.task}", f"--output={p['source']}", "--num_demos=1",
-                   "--seed=0", "--cameras=false"],
+                   "--seed=0", "--cameras=false",
+                   *([f"--task_kwargs={json.dumps(args.source_task_kwargs)}"] if args.source_task_kwargs else [])],
         "generated": [cli_exe(), "generate", f"--task={args.task}", f"--source={p['source']}",
                       f"--output={p['generated']}", f"--num_demos={args.demos}", f"--max_attempts={3 * args.demos}",
                       "--workers=1", "--cameras=false", "--seed=0"],

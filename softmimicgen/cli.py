@@ -40,6 +40,16 @@ def _bool(text: str) -> bool:
     raise argparse.ArgumentTypeError(f"expected true/false, got {text!r}")
 
 
+def _json_object(text: str) -> dict:
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise argparse.ArgumentTypeError(f"expected a JSON object, got {text!r} ({e.msg})") from None
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(f"expected a JSON object, got {text!r}")
+    return value
+
+
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_BUDGET, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
 
@@ -79,6 +89,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--grasp_mode", choices=("attach", "pinch"), default=None,
                    help="attach: attach-on-close; pinch: physical friction grasp (default: the task's own); stored "
                         "with the dataset, and `generate` uses the same")
+    r.add_argument("--task_kwargs", type=_json_object, default=None,
+                   help='JSON task constructor kwargs, e.g. \'{"settle": "creep"}\' (franka_jenga\'s demonstrator); '
+                        "stored with the dataset")
     r.add_argument("--overwrite", action="store_true")
 
     a = sub.add_parser("annotate", help="store hand-given subtask boundaries with a source dataset")
@@ -244,7 +257,7 @@ def cmd_record(args: argparse.Namespace) -> int:
 
     res = record_source(args.task, args.output, num_demos=args.num_demos, seed=args.seed, cameras=args.cameras,
                         image_size=args.image_size, overwrite=args.overwrite, action_space=args.action_space,
-                        grasp_mode=args.grasp_mode)
+                        grasp_mode=args.grasp_mode, task_kwargs=args.task_kwargs)
     skipped = f" (skipped failed seeds {res.failed_seeds})" if res.failed_seeds else ""
     print(f"recorded {res.num_demos} source demos of {args.task} in {res.wall_s:.1f} s -> {res.output}{skipped}")
     return 0

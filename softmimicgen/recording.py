@@ -53,6 +53,7 @@ def record_source(
     show_progress: bool = True,
     action_space: str = "eef",
     grasp_mode: str | None = None,
+    task_kwargs: dict[str, Any] | None = None,
 ) -> RecordResult:
     """Record ``num_demos`` successful scripted demonstrations in the source distribution D.
 
@@ -62,7 +63,9 @@ def record_source(
     datasets carry) instead of absolute end-effector poses; the datagen features are the same either way.
     ``grasp_mode`` (``"attach"`` | ``"pinch"``; ``None`` = the task's ``default_grasp_mode``) builds the task with that
     grasp; the mode used is stored in the dataset's metadata (``meta/softmimicgen.json``: ``grasp_mode``), and
-    ``generate`` refuses to use the source with another mode.
+    ``generate`` refuses to use the source with another mode. ``task_kwargs``: further task-constructor arguments
+    (e.g. ``{"settle": "creep"}`` for ``franka_jenga``'s demonstrator), stored in the sidecar as ``task_kwargs``;
+    the keys this function sets itself (cameras, image size, action space, grasp mode) are refused.
     """
     from softmimicgen.config import grasp_mode_kwargs
     from softmimicgen.datasets import DatasetError, check_output_location
@@ -79,17 +82,24 @@ def record_source(
     if output.exists() and not overwrite:  # before building the task: refusals are instant
         raise DatasetError(f"output {output} already exists (pass --overwrite to replace it)")
     grasp = grasp_mode_kwargs(task, grasp_mode)  # unknown task / mode: one line before anything is written
+    task_kwargs = dict(task_kwargs or {})
+    if task_kwargs:
+        from softmimicgen.run import check_task_kwargs
+
+        check_task_kwargs(task, task_kwargs)  # unknown or reserved keys: one line (ConfigError is a ValueError)
     extra = {"action_space": action_space} if action_space != "eef" else {}
     try:
-        env = make_task(task, **camera_kwargs(cameras, image_size), **extra, **grasp)
+        env = make_task(task, **camera_kwargs(cameras, image_size), **extra, **grasp, **task_kwargs)
     except TypeError as e:
+        if task_kwargs:
+            raise ValueError(f"--task_kwargs rejected by task {task!r}: {e}") from e
         raise ValueError(f"--action_space={action_space}: task {task!r} has no joint action space") from e
     t0 = time.perf_counter()
     seeds: list[int] = []
     failed: list[int] = []
     env.reset(seed, "source")
     sidecar = {**env_sidecar(env), "kind": "source", "recorded_by": "scripted_demonstrator", "base_seed": seed,
-               "grasp_mode": env.grasp_mode}
+               "grasp_mode": env.grasp_mode, **({"task_kwargs": task_kwargs} if task_kwargs else {})}
     writer = DatasetWriter(output, env.fps, dataset_features(env), sidecar=sidecar, overwrite=overwrite)
     with writer, tqdm(total=num_demos, desc=f"record {task}", unit="demo", disable=not show_progress) as bar:
         s = seed

@@ -130,6 +130,14 @@ BAD_INPUTS = [
      "was recorded for task 'toy_reach', not 'toy_bimanual'"),
     ("record grasp mode unknown", ["record-source", "--task=toy_reach", "--output={r}/o", "--grasp_mode=weld"],
      "--grasp_mode: invalid choice: 'weld'"),
+    ("record task_kwargs unknown key",
+     ["record-source", "--task=toy_reach", "--output={r}/o", '--task_kwargs={{"colour": "red"}}'],
+     "--task_kwargs: task 'toy_reach' has no parameter 'colour'"),
+    ("record task_kwargs sets cameras",
+     ["record-source", "--task=toy_reach", "--output={r}/o", '--task_kwargs={{"cameras": []}}'],
+     "'cameras' is set by --cameras"),
+    ("record task_kwargs not an object", ["record-source", "--task=toy_reach", "--output={r}/o", "--task_kwargs=[1]"],
+     "--task_kwargs: expected a JSON object"),
     ("record grasp mode the task lacks", ["record-source", "--task=toy_reach", "--output={r}/o", "--grasp_mode=pinch"],
      "--grasp_mode=pinch: task 'toy_reach' has no such grasp mode"),
 ]
@@ -273,3 +281,11 @@ def test_garbage_sidecar_in_info_names_the_file(toy_root, tmp_path, capsys):
     (ds / "meta" / "softmimicgen.json").write_text(json.dumps([1, 2]))
     assert main(["info", f"--dataset={ds}"]) == 2
     assert "meta/softmimicgen.json is corrupt: expected a JSON object" in _one_error_line(capsys.readouterr().err)
+
+
+def test_record_source_task_kwargs_reach_the_task_and_the_sidecar(tmp_path):
+    from softmimicgen.datasets import read_sidecar
+
+    record_source("toy_reach", tmp_path / "s", num_demos=1, seed=0, cameras=False, show_progress=False,
+                  task_kwargs={"success_radius": 0.05})
+    assert read_sidecar(tmp_path / "s")["task_kwargs"] == {"success_radius": 0.05}

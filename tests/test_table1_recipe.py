@@ -54,7 +54,8 @@ def test_variant_runs_only_the_generated_row(recipe):
 @pytest.mark.parametrize("bad", [["--task", "franka_rope"], ["--task", "franka_towel", "--demos", "0"],
                                  ["--task", "franka_towel", "--eval-freq", "20000"],
                                  ["--task", "franka_towel", "--variant", "x"],
-                                 ["--task", "franka_cube_stack", "--hidden", "0"]])
+                                 ["--task", "franka_cube_stack", "--hidden", "0"],
+                                 ["--task", "franka_jenga", "--source-task-kwargs", "[1]"]])
 def test_bad_arguments_are_refused(recipe, bad):
     with pytest.raises(SystemExit):
         recipe.parse_args(bad)
@@ -96,3 +97,12 @@ def test_set_passes_policy_overrides_after_the_recipes_own(recipe):
     assert sets == [recipe.table1_argv(args)[i + 1] for i, a in enumerate(recipe.table1_argv(args)) if a == "--set"]
     with pytest.raises(SystemExit):
         recipe.parse_args(["--task", "franka_jenga", "--set", "seq_length"])
+
+
+def test_source_task_kwargs_go_to_record_source_only(recipe):
+    args = recipe.parse_args(["--task", "franka_jenga", "--source-task-kwargs", '{"settle": "creep"}'])
+    cmds = recipe.data_commands(args)
+    assert cmds["source"][-1] == '--task_kwargs={"settle": "creep"}'
+    assert not any("task_kwargs" in a for a in cmds["generated"])
+    assert not any(a.startswith("--task_kwargs") for a in recipe.data_commands(recipe.parse_args(
+        ["--task", "franka_jenga"]))["source"])

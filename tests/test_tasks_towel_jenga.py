@@ -114,3 +114,29 @@ def test_towel_generation_folds_both_ends_of_scale_range(tmp_path):
         assert lo <= env.towel.scale <= hi
         assert result.success, (attempt, env.towel.scale, result.failure_reason, result.failure_detail,
                                 env.mirror_distance())
+
+
+def test_jenga_creep_settle_never_stands_still_and_succeeds():
+    """``settle="creep"``: the tool target moves every control step from the carry's end to the sweep (the default
+    ``"still"`` holds it for ``settle_whip_steps``), the creep ends where ``"still"`` starts the sweep, the sweep and
+    everything after are the same targets, and the demo still succeeds."""
+    still, creep = _env("franka_jenga"), make_task("franka_jenga", cameras=(), settle="creep")
+    plans = {}
+    for name, env in (("still", still), ("creep", creep)):
+        env.reset(0, "source")
+        plans[name] = np.array([pose[:3, 3] for pose, _ in env.make_demonstrator(0)._plan])
+    assert plans["still"].shape == plans["creep"].shape
+    a = still.carry_steps + 4  # the descent's last target (start of the settle), 0-based index a - 1
+    n = still.settle_whip_steps
+    moves = {k: np.linalg.norm(np.diff(p[a - 1:a + n], axis=0), axis=1) for k, p in plans.items()}
+    assert np.all(moves["still"] < 1e-12)  # motionless settle
+    assert np.allclose(moves["creep"], creep.creep / n, atol=1e-9)  # constant-speed creep, 3 mm per step
+    assert np.allclose(plans["creep"][a + n - 1:], plans["still"][a + n - 1:], atol=1e-9)  # same sweep on
+    creep.reset(0, "source")
+    demo = creep.make_demonstrator(0)
+    while (action := demo(creep)) is not None:
+        creep.step(action)
+    assert creep.is_success(), creep.failure_reason()
+    creep.close()
+    with pytest.raises(ValueError, match="settle"):
+        make_task("franka_jenga", cameras=(), settle="wait")

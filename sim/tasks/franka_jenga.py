@@ -103,6 +103,8 @@ class FrankaJengaTask(FrankaTaskEnv):
     carry_steps = 26
     settle_whip_steps = 10
     hold_steps = 10
+    #: demonstrator, ``settle="creep"``: the settle moves the tool this far along the sweep line (m), at constant speed
+    creep = 0.03
     #: demonstrator: after the sweep the tool rises by ``lift`` (m)
     lift = 0.08
     #: the whip counts as dropped when the handle centre is farther than this from its place in the hand (m)
@@ -113,16 +115,24 @@ class FrankaJengaTask(FrankaTaskEnv):
     )})
 
     def __init__(self, margin: float = 0.01, tower: TowerConfig | None = None, whip: WhipConfig | None = None,
-                 physics: str = "sleep", **kwargs) -> None:
+                 physics: str = "sleep", settle: str = "still", **kwargs) -> None:
         """``physics``: ``"sleep"`` (default: ``"fast"`` + MuJoCo island sleeping - the resting tower blocks drop
         out of collision and the solve until the rod reaches them; generation on D', 30 attempts, 1 source, the
         same attempts: pinch 27/30 either way at 0.70 instead of 0.84 CPU s per attempt, attach 23/30 vs 24/30 at
         0.75 vs 0.90; saved states carry the sleep state, so ``set_state`` stays exact), ``"fast"`` (5 ms step,
         10 substeps, reset settle 0.2 s) or ``"reference"`` (the settings
         before the speed work: 2 ms, 25 substeps, reset settle 100 steps = 0.2 s) for same-scene comparisons
-        (``benchmarks/jenga_physics.py``)."""
+        (``benchmarks/jenga_physics.py``).
+
+        ``settle`` (scripted demonstrator only): ``"still"`` (default) holds the whip motionless at the sweep start for
+        ``settle_whip_steps``; ``"creep"`` spends those steps moving the tool ``creep`` (3 cm) along the sweep line at
+        constant speed, ending where ``"still"`` starts the sweep (the carry ends ``creep`` further back), so the demo
+        never stands still before the sweep (a policy trained on it cannot stall at a pause it has to time)."""
         if physics not in PHYSICS:
             raise ValueError(f"physics must be one of {', '.join(PHYSICS)}, got {physics!r}")
+        if settle not in ("still", "creep"):
+            raise ValueError(f"settle must be 'still' or 'creep', got {settle!r}")
+        self.settle = settle
         self.physics = physics
         self.timestep, self.settle_steps, self.sleep = PHYSICS[physics]
         self.margin = float(margin)
@@ -269,7 +279,9 @@ class FrankaJengaTask(FrankaTaskEnv):
         """Carry the whip to the pink block's end face (1 s), let it settle (0.7 s), sweep it along the block (tower-
         frame line through the block's centre, ``y`` from ``sweep_from`` to ``sweep_to`` in ``strike_steps``, rod tip
         ``strike_tip_z`` above the table: the tool height and line are corrected by the whip's measured hang), rise by
-        ``lift`` (0.5 s) and hold (1 s). Open loop from the current scene."""
+        ``lift`` (0.5 s) and hold (1 s). Open loop from the current scene. ``settle="creep"``: the carry ends
+        ``creep`` further back along the line and the settle creeps to the sweep start at constant speed (one-step
+        segments: each control step's target moves ``creep / settle_whip_steps``)."""
         rng = np.random.default_rng(seed)
         xy, yaw = self.tower.tower_frame(self.data)
         c, s = np.cos(yaw), np.sin(yaw)
@@ -278,12 +290,20 @@ class FrankaJengaTask(FrankaTaskEnv):
         line_x = slot[0] + rng.uniform(-0.002, 0.002)
         hang = self.whip.tip(self.data) - self.eef_pose()[:3, 3]  # tip relative to the tool, world (at rest)
         z = self.strike_tip_z - hang[2]
-        start = to_world(line_x, self.sweep_from) - hang[:2]
-        end = to_world(line_x, self.sweep_to) - hang[:2]
+        on_line = lambda ly: to_world(line_x, ly) - hang[:2]  # noqa: E731  (tool xy for tip at line y = ly)
+        start, end = on_line(self.sweep_from), on_line(self.sweep_to)
         point = lambda p, zz: down_pose(np.array([p[0], p[1], zz]), 0.0)  # noqa: E731
         g = HANDLE_GRIP
-        segs = [Segment(point(start, z + 0.02), g, self.carry_steps), Segment(point(start, z), g, 4),  # carry
-                Segment(point(start, z), g, self.settle_whip_steps),  # let the whip settle
+        if self.settle == "creep":  # constant-speed creep to the sweep start while the whip settles
+            back = self.sweep_from + self.creep * np.sign(self.sweep_from - self.sweep_to)
+            n = self.settle_whip_steps
+            arrive = on_line(back)
+            settle = [Segment(point(on_line(back + (self.sweep_from - back) * k / n), z), g, 1)
+                      for k in range(1, n + 1)]
+        else:  # hold still while the whip settles
+            arrive, settle = start, [Segment(point(start, z), g, self.settle_whip_steps)]
+        segs = [Segment(point(arrive, z + 0.02), g, self.carry_steps), Segment(point(arrive, z), g, 4),  # carry
+                *settle,
                 Segment(point(end, z), g, self.strike_steps),  # the sweep
                 Segment(point(end, z + self.lift), g, 8),  # up, out of the block's path
                 Segment(point(end, z + self.lift), g, self.hold_steps)]  # hold: the whip and the block come to rest
