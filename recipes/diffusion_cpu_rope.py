@@ -24,8 +24,8 @@ result does not depend on which other episodes run with it). Usage::
     MENAGERIE_ROOT=... OMP_NUM_THREADS=1 nice -n 10 .venv/bin/python recipes/diffusion_cpu_rope.py \\
         [--task franka_rope] [--source outputs/ropepol/final/rope_source] \\
         [--generated outputs/ropepol/final/rope_gen200] [--out outputs/polspeed/diffusion_rope] \\
-        [--seeds 0 1 2] [--steps 12000] [--n-episodes 50] \\
-        [--source-steps 2000] [--source-episodes 10] [--compare-episodes 20] [--plot docs/images/...png] \\
+        [--seeds 0 1 2] [--steps 12000] [--n-episodes 50] [--source-steps 2000] [--source-episodes 10] \\
+        [--source-seeds 0] [--compare-episodes 20] [--plot docs/images/...png] \\
         [--set horizon=16 n_action_steps=8 drop_n_last_frames=7]
 
 ``--set KEY=VALUE``: policy config fields replacing the preset's (training, and so the saved checkpoint the
@@ -191,6 +191,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--generated", default=None, help="generated-demo LeRobotDataset (default: the task's)")
     p.add_argument("--out", default=None, help="results and cache folder (default: the task's)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--source-seeds", type=int, nargs="+", default=None,
+                   help="training seeds of the source-only row (default: --seeds)")
     p.add_argument("--steps", type=int, default=12_000)
     p.add_argument("--n-episodes", type=int, default=50)
     p.add_argument("--source-steps", type=int, default=2000)
@@ -241,7 +243,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                run_cell("generated", args.generated, args.steps, args.n_episodes, args.seeds, gen_out, args)}
     if not args.skip_source:
         results[f"{task} / source (1 demo) / diffusion"] = run_cell(
-            "source", args.source, args.source_steps, args.source_episodes, args.seeds, out / "source", args)
+            "source", args.source, args.source_steps, args.source_episodes, args.source_seeds or args.seeds,
+            out / "source", args)
     title = f"Table 1 ({task}, cpu profile, diffusion_tiny, seeds {args.seeds})"
     md = markdown_table_ci(results, title=title)
     (out / "table1.md").write_text(md)

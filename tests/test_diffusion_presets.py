@@ -49,6 +49,7 @@ def test_recipe_task_defaults():
         "franka_rope", "outputs/ropepol/final/rope_gen200", "outputs/polspeed/diffusion_rope")
     cube = parse_args(["--task", "franka_cube_stack", "--out", "x"])
     assert cube.generated.endswith("franka_cube_stack/gen500") and cube.out == "x"
-    assert cube.plot == "docs/images/table1_franka_cube_stack_diffusion.png"
+    assert cube.plot == "docs/images/table1_franka_cube_stack_diffusion.png" and cube.source_seeds is None
+    assert parse_args(["--seeds", "0", "1", "--source-seeds", "0"]).source_seeds == [0]
     with pytest.raises(SystemExit, match="--generated is needed for franka_towel"):
         parse_args(["--task", "franka_towel"])
