@@ -17,12 +17,7 @@ import torch
 from lerobot.configs import FeatureType, PolicyFeature
 from scipy.stats import norm
 from softmimicgen.policies.bc_rnn_gmm import BCRNNGMMConfig, BCRNNGMMPolicy
-from softmimicgen.policies.bc_rnn_gmm.modeling_bc_rnn_gmm import (
-    BinaryActionFilter,
-    GMMHead,
-    crop_images,
-    gmm_log_prob,
-)
+from softmimicgen.policies.bc_rnn_gmm.modeling_bc_rnn_gmm import GMMHead, crop_images, gmm_log_prob
 from softmimicgen.policies.diffusion_presets import diffusion_eval_overrides, diffusion_flags
 from softmimicgen.policies.presets import PRESETS, load_preset, policy_flags
 
@@ -133,29 +128,6 @@ def test_lstm_state_reset_every_rnn_horizon():
     assert not torch.allclose(actions[0], actions[1])  # state carried within the horizon
     policy.reset()
     assert torch.allclose(policy.select_action(obs), actions[0])
-
-
-def test_binary_action_filter_snaps_and_debounces():
-    f = BinaryActionFilter((1,), debounce=3, rows=2)
-    seq = [[0.9, -0.8], [0.9, 0.7], [0.9, -0.2], [0.9, 0.9], [0.9, 0.8], [0.9, 0.6], [0.9, -0.9]]
-    out = [f(torch.tensor([[0.5, a], [0.5, b]]))[:, 1].tolist() for a, b in seq]
-    # row 0 starts closed (+1): three one-step dips never open it; row 1 starts open, flickers, then holds closed
-    assert [o[0] for o in out] == [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
-    assert [o[1] for o in out] == [-1.0, -1.0, -1.0, -1.0, -1.0, 1.0, 1.0]
-    assert f(torch.tensor([[0.3, 1.0], [0.3, 1.0]]))[:, 0].tolist() == pytest.approx([0.3, 0.3])  # others untouched
-
-
-def test_binary_action_dims_in_select_action():
-    obs = {"observation.state": torch.ones(1, 4), "observation.environment_state": torch.zeros(1, 3)}
-    torch.manual_seed(0)
-    plain = BCRNNGMMPolicy(lowdim_config())
-    torch.manual_seed(0)
-    snapped = BCRNNGMMPolicy(lowdim_config(binary_action_dims=(9,), binary_action_debounce=1))
-    a, b = plain.select_action(obs), snapped.select_action(obs)
-    assert torch.allclose(a[:, :9], b[:, :9])  # same weights, same per-episode noise: only dim 9 differs
-    assert b[0, 9].item() == (1.0 if a[0, 9] >= 0 else -1.0)
-    with pytest.raises(ValueError, match="binary_action_debounce"):
-        lowdim_config(binary_action_debounce=0)
 
 
 def test_image_encoder_forward_and_crop():

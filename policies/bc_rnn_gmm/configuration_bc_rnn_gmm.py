@@ -39,12 +39,6 @@ class BCRNNGMMConfig(PreTrainedConfig):
             also computed one at a time, because batched matrix products round differently per batch size);
             ``"global"``: torch's global RNG (the draws depend on the batch composition).
         eval_noise_seed: mixed into the per-episode seeds.
-        binary_action_dims: action dimensions that are two-valued in the data (e.g. a gripper command 0 / 1, so
-            -1 / +1 once normalized); at inference each is snapped to the sign of the sampled value, and a change of
-            sign takes effect only once ``binary_action_debounce`` consecutive steps agree (a one-step flicker of a
-            sampled mixture component then cannot open a closed gripper). Empty (default) = off, robomimic's
-            behaviour. Inference only: training and the loss are unchanged.
-        binary_action_debounce: consecutive steps a new sign must persist before it is applied (1 = snap only).
         vision_backbone: torchvision ResNet name; ``pretrained_backbone_weights`` None = random init (no download).
         spatial_softmax_num_keypoints: keypoints per camera (2 coordinates each).
         image_feature_dim: per-camera feature size after the linear layer on the keypoints.
@@ -83,8 +77,6 @@ class BCRNNGMMConfig(PreTrainedConfig):
     gmm_eval_mode: str = "sample"
     eval_noise: str = "per_episode"
     eval_noise_seed: int = 0
-    binary_action_dims: tuple[int, ...] = ()
-    binary_action_debounce: int = 1
 
     # Vision
     vision_backbone: str = "resnet18"
@@ -114,9 +106,6 @@ class BCRNNGMMConfig(PreTrainedConfig):
             raise ValueError("optimizer_warmup_steps must be >= 0")
         if self.seq_length < 1 or self.rnn_horizon < 1 or self.gmm_num_modes < 1:
             raise ValueError("seq_length, rnn_horizon and gmm_num_modes must be >= 1")
-        self.binary_action_dims = tuple(int(d) for d in self.binary_action_dims)
-        if self.binary_action_debounce < 1:
-            raise ValueError(f"binary_action_debounce must be >= 1, got {self.binary_action_debounce}")
         if self.gmm_min_std <= 0:
             raise ValueError("gmm_min_std must be > 0")
         if not self.vision_backbone.startswith("resnet"):

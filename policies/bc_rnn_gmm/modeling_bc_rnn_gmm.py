@@ -254,37 +254,6 @@ class BCRNNGMMModel(nn.Module):
         return self.head.params(self.mlp(out)), state
 
 
-
-class BinaryActionFilter:
-    """Snaps two-valued action dimensions (normalized to -1 / +1) to a sign and debounces sign changes.
-
-    Per batch row: the applied sign of each dimension changes only after the sampled value has had the other sign
-    for ``debounce`` consecutive calls; until then the previous sign is kept (the first call sets it directly).
-    Call it once per control step with the normalized action (B, A); returns a new tensor.
-    """
-
-    def __init__(self, dims: tuple[int, ...], debounce: int, rows: int) -> None:
-        self.dims = list(dims)
-        self.debounce = int(debounce)
-        self.rows = int(rows)
-        self._sign: Tensor | None = None  # (B, D) applied sign, +1 / -1
-        self._count = torch.zeros(rows, len(self.dims), dtype=torch.long)  # steps the other sign has persisted
-
-    def __call__(self, action: Tensor) -> Tensor:
-        out = action.clone()
-        wanted = torch.where(action[:, self.dims] >= 0, 1.0, -1.0).to(action.dtype)
-        if self._sign is None:
-            self._sign = wanted
-        else:
-            other = wanted != self._sign
-            self._count = torch.where(other, self._count + 1, torch.zeros_like(self._count))
-            switch = self._count >= self.debounce
-            self._sign = torch.where(switch, wanted, self._sign)
-            self._count[switch] = 0
-        out[:, self.dims] = self._sign
-        return out
-
-
 class BCRNNGMMPolicy(PreTrainedPolicy):
     """lerobot policy wrapper: ``forward`` returns the NLL loss, ``select_action`` one action per call."""
 
@@ -309,7 +278,6 @@ class BCRNNGMMPolicy(PreTrainedPolicy):
         self._rnn_state: tuple[Tensor, Tensor] | None = None
         self._step = 0
         self._generators: list[torch.Generator] | None = None
-        self._binary: BinaryActionFilter | None = None
 
     def _obs_keys(self) -> list[str]:
         return self.model.encoder.low_dim_keys + self.model.encoder.image_keys
@@ -367,16 +335,7 @@ class BCRNNGMMPolicy(PreTrainedPolicy):
             features = self.model.encode_sequence(obs)
             (means, std, logits), self._rnn_state = self.model(features, self._rnn_state)
         self._step += 1
-        action = self._sample_action(means[:, -1], std[:, -1], logits[:, -1])
-        if not self.config.binary_action_dims:
-            return action
-        if self._binary is None or self._binary.rows != action.shape[0]:
-            self._binary = BinaryActionFilter(self.config.binary_action_dims, self.config.binary_action_debounce,
-                                              rows=action.shape[0])
-        return self._binary(action)
-
-    def _sample_action(self, means: Tensor, std: Tensor, logits: Tensor) -> Tensor:
-        """One normalized action (B, A) from the GMM of the last step: sampled, or the most likely mode's mean."""
+        means, std, logits = means[:, -1], std[:, -1], logits[:, -1]
         if self.config.gmm_eval_mode == "mode":
             best = logits.argmax(dim=-1)
             return means[torch.arange(means.shape[0]), best]
