@@ -34,8 +34,9 @@ evaluation loads); give each setting its own ``--out``, the cache does not know 
 The rope's data sets come from ``recipes/table1_cpu_rope.py``: its defaults are the 2026-12-17 BC-RNN-GMM rope data (1
 recorded source demo, 200 generated demos, the [0, pi) wrist-yaw demonstrator); the earlier Diffusion rows used
 ``outputs/pol/v2/rope_source`` / ``rope_gen100`` (100 demos, the older wrist-yaw wrap). The cube's and Jenga's
-are the BC-RNN-GMM Table 1 rows' (``recipes/table1_cpu_tasks.py``: 500 / 100 generated demos); the towel has no
-default (pass ``--source`` / ``--generated``).
+are the BC-RNN-GMM Table 1 rows' (``recipes/table1_cpu_tasks.py``: 500 / 100 generated demos), and so are the towel's
+(``recipes/table1_cpu_tasks.py --task franka_towel --out outputs/lead/towel``: 100 generated demos, 132 steps each,
+the 2x128 / 20k row's data).
 """
 
 from __future__ import annotations
@@ -74,7 +75,8 @@ DEFAULTS: dict[str, tuple[str | None, str | None, str, str]] = {
                           "outputs/diffusion/franka_cube_stack", "docs/images/table1_franka_cube_stack_diffusion.png"),
     "franka_jenga": ("outputs/table1/franka_jenga/source", "outputs/table1/franka_jenga/gen100",
                      "outputs/diffusion/franka_jenga", "docs/images/table1_franka_jenga_diffusion.png"),
-    "franka_towel": (None, None, "outputs/diffusion/franka_towel", "docs/images/table1_franka_towel_diffusion.png"),
+    "franka_towel": ("outputs/lead/towel/franka_towel/source", "outputs/lead/towel/franka_towel/gen100",
+                     "outputs/diffusion/franka_towel", "docs/images/table1_franka_towel_diffusion.png"),
 }
 
 
@@ -220,7 +222,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     args = parse_args(argv)
     rope = args.task == "franka_rope"
-    maker = "recipes/table1_cpu_rope.py" if rope else f"recipes/table1_cpu_tasks.py --task {args.task}"
+    maker = ("recipes/table1_cpu_rope.py" if rope else  # table1_cpu_tasks writes <out>/<task>/source and gen<demos>
+             f"recipes/table1_cpu_tasks.py --task {args.task} --out {Path(args.generated).parent.parent}")
     for root in (args.generated, *(() if args.skip_source else (args.source,))):
         if not Path(root, "meta", "info.json").exists():
             raise SystemExit(f"no LeRobotDataset at {root}: run {maker} first")

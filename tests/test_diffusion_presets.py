@@ -51,5 +51,17 @@ def test_recipe_task_defaults():
     assert cube.generated.endswith("franka_cube_stack/gen500") and cube.out == "x"
     assert cube.plot == "docs/images/table1_franka_cube_stack_diffusion.png" and cube.source_seeds is None
     assert parse_args(["--seeds", "0", "1", "--source-seeds", "0"]).source_seeds == [0]
+    towel = parse_args(["--task", "franka_towel"])  # the towel's BC-RNN-GMM 2x128 row's data
+    assert (towel.source, towel.generated) == (
+        "outputs/lead/towel/franka_towel/source", "outputs/lead/towel/franka_towel/gen100")
+    assert towel.plot == "docs/images/table1_franka_towel_diffusion.png"
+
+
+def test_recipe_task_without_default_data_needs_generated(monkeypatch):
+    import diffusion_cpu_rope
+
+    monkeypatch.setitem(diffusion_cpu_rope.DEFAULTS, "franka_towel", (None, None, "x", "y.png"))
     with pytest.raises(SystemExit, match="--generated is needed for franka_towel"):
-        parse_args(["--task", "franka_towel"])
+        diffusion_cpu_rope.parse_args(["--task", "franka_towel"])
+    args = diffusion_cpu_rope.parse_args(["--task", "franka_towel", "--generated", "g", "--skip-source"])
+    assert (args.generated, args.source, args.out) == ("g", None, "x")
