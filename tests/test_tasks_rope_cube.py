@@ -208,3 +208,29 @@ def test_cube_stack_with_attach_grasp():
     ok, signals = _run_demo(env, 3)
     assert ok, env.failure_reason()
     assert any(s["grasped"] for s in signals) and env.attached_body() is None
+
+
+@pytest.mark.parametrize("mode", ["pinch", "attach"])
+def test_cube_grasp_end_lift_puts_the_boundary_at_the_top_of_the_lift(mode):
+    """``grasp_end="lift"``: the grasp subtask's end (the ``grasped`` rise + any sampled offset) finds the tool at the
+    top of the scripted lift with A held; the default ends it with A still on the table (the dragging demos)."""
+    default = _env("franka_cube_stack", grasp_mode=mode)
+    lift = _env("franka_cube_stack", grasp_mode=mode, grasp_end="lift")
+    assert default.task_spec.arms["arm"][0].term_offset_range == (2, 5)  # unchanged default
+    assert lift.task_spec.arms["arm"][1] == default.task_spec.arms["arm"][1]
+    lift.reset(0, "source")
+    demo = lift.make_demonstrator(0)
+    z, held = [], []
+    while (action := demo(lift)) is not None:
+        lift.step(action)
+        z.append(lift.eef_pose()[2, 3])
+        held.append(lift.subtask_signals()["grasped"])
+    assert lift.is_success(), lift.failure_reason()
+    rise = held.index(True)
+    for name, env, (lo_z, hi_z) in (("lift", lift, (0.12, 0.14)), ("grasp", default, (0.0, 0.04))):
+        lo, hi = env.task_spec.arms["arm"][0].term_offset_range
+        for off in range(lo, hi + 1):
+            assert held[rise + off], (name, off)
+            assert lo_z < z[rise + off] < hi_z, (name, off, z[rise + off])
+    with pytest.raises(ValueError, match="grasp_end"):
+        make_task("franka_cube_stack", cameras=(), grasp_end="lifted")

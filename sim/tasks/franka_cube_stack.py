@@ -7,11 +7,17 @@ cube to the hand on close instead.
 Distributions: ``"source"`` (D): A around (0.50, -0.12), B around (0.55, 0.10), +-1.5 cm, yaw +-10 deg;
 ``"target"`` (D'): both anywhere in x 0.40-0.65, y -0.22-0.22 m at least 12 cm apart, yaw +-45 deg.
 
+Generation: ``grasp_end="lift"`` ends the grasp subtask at the top of the source's lift instead of just after the
+grasp, so the generated demos carry A to the B-relative place segment in the air instead of dragging it along the
+table (opt-in; see ``FrankaCubeStackTask.__init__``).
+
 Success: A resting on top of B (centres within 60% of B's half size horizontally, A's bottom on B's top within 1 cm,
 A nearly still), A released, and the tool at least 4 cm from A.
 """
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 
@@ -43,8 +49,30 @@ class FrankaCubeStackTask(FrankaTaskEnv):
                     action_noise=0.005, soft=False),
     )})
 
-    def __init__(self, **kwargs) -> None:
+    #: ``grasp_end="lift"``: the grasp subtask's end, in control steps after the source's ``grasped`` signal rises,
+    #: per grasp mode - the top of the scripted demonstrator's lift (pinch: 11 more closing steps + 16 lifting
+    #: + ~3 of tracking lag; attach: 3 + 16 + ~3), so the place segment starts with A lifted
+    LIFT_TOP_OFFSETS = {"pinch": (27, 30), "attach": (19, 22)}
+
+    def __init__(self, grasp_end: str = "grasp", **kwargs) -> None:
+        """``grasp_end``: where generation ends the ``grasp_cube_a`` subtask in the source demo.
+
+        ``"grasp"`` (default; every number measured before 2026-12-17 15:00 UTC): 2-5 steps after the ``grasped``
+        signal rises, with A still on the table. The ``place_on_cube_b`` segment, moved with B's pose, then starts
+        at table height at B' + R (A_src - B_src), so every generated demo drags A along the table to that point
+        before lifting it (500 of the 500 Table 1 demos, median 26 cm, up to 66 cm).
+        ``"lift"``: at the top of the demonstrator's lift (:data:`LIFT_TOP_OFFSETS` steps after the rise): the
+        transit to the B-relative segment happens with A in the air. Generation only; the scene, the
+        demonstrator and the success check are the same.
+        """
+        if grasp_end not in ("grasp", "lift"):
+            raise ValueError(f"grasp_end must be 'grasp' or 'lift', got {grasp_end!r}")
         super().__init__(**kwargs)
+        self.grasp_end = grasp_end
+        if grasp_end == "lift":
+            grasp, place = self.task_spec.arms["arm"]
+            grasp = replace(grasp, term_offset_range=self.LIFT_TOP_OFFSETS[self.grasp_mode])
+            self.task_spec = replace(self.task_spec, arms={"arm": (grasp, place)})
         self.cube_a: Cube = self._objects["cube_a"]
         self.cube_b: Cube = self._objects["cube_b"]
 
