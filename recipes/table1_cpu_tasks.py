@@ -24,7 +24,9 @@ rnn_horizon=20``.
 ``--variant NAME --generated-only`` trains/evaluates only the generated-data row again (e.g. more steps) under
 ``<out>/<task>/NAME/`` and writes ``results_NAME.json`` / ``.md`` (a fix attempt beside the main row).
 ``--source-task-kwargs JSON`` records the source demo with these task constructor kwargs (e.g. ``'{"settle":
-"creep"}'`` for Jenga; use a new ``--out``: existing data are reused). ``--data-only`` stops after the data (size
+"creep"}'`` for Jenga; use a new ``--out``: existing data are reused); ``--generate-task-kwargs JSON`` passes
+kwargs to ``generate`` (e.g. ``'{"grasp_end": "lift"}'`` for the cube: generated demos lift A before the transit
+to B instead of dragging it along the table). ``--data-only`` stops after the data (size
 the evaluation after timing it); ``--dry-run`` prints the commands without running anything.
 """
 
@@ -71,6 +73,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--source-task-kwargs", type=json.loads, default=None, metavar="JSON",
                    help='task constructor kwargs for recording the source demo (record-source --task_kwargs), e.g. '
                    '\'{"settle": "creep"}\' for franka_jenga\'s demonstrator without the motionless pause')
+    p.add_argument("--generate-task-kwargs", type=json.loads, default=None, metavar="JSON",
+                   help='task constructor kwargs for generation (generate --task_kwargs), e.g. '
+                   '\'{"grasp_end": "lift"}\' for franka_cube_stack demos that lift A before the transit to B')
     p.add_argument("--variant", default=None, help="name of a second generated-data run (with --generated-only)")
     p.add_argument("--generated-only", action="store_true", help="skip the source-only row")
     p.add_argument("--data-only", action="store_true", help="record the source and generate, then stop")
@@ -87,8 +92,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         train_eval.parse_overrides(args.policy_set)
     except SystemExit as e:
         p.error(str(e))
-    if args.source_task_kwargs is not None and not isinstance(args.source_task_kwargs, dict):
-        p.error(f"--source-task-kwargs must be a JSON object, got {args.source_task_kwargs!r}")
+    for flag in ("source_task_kwargs", "generate_task_kwargs"):
+        value = getattr(args, flag)
+        if value is not None and not isinstance(value, dict):
+            p.error(f"--{flag.replace('_', '-')} must be a JSON object, got {value!r}")
     if args.variant is not None and not args.generated_only:
         p.error("--variant needs --generated-only (the source-only row is the main run's)")
     return args
@@ -114,7 +121,9 @@ def data_commands(args: argparse.Namespace) -> dict[str, list[str]]:
                    *([f"--task_kwargs={json.dumps(args.source_task_kwargs)}"] if args.source_task_kwargs else [])],
         "generated": [cli_exe(), "generate", f"--task={args.task}", f"--source={p['source']}",
                       f"--output={p['generated']}", f"--num_demos={args.demos}", f"--max_attempts={3 * args.demos}",
-                      "--workers=1", "--cameras=false", "--seed=0"],
+                      "--workers=1", "--cameras=false", "--seed=0",
+                      *([f"--task_kwargs={json.dumps(args.generate_task_kwargs)}"]
+                        if args.generate_task_kwargs else [])],
     }
 
 

@@ -55,7 +55,8 @@ def test_variant_runs_only_the_generated_row(recipe):
                                  ["--task", "franka_towel", "--eval-freq", "20000"],
                                  ["--task", "franka_towel", "--variant", "x"],
                                  ["--task", "franka_cube_stack", "--hidden", "0"],
-                                 ["--task", "franka_jenga", "--source-task-kwargs", "[1]"]])
+                                 ["--task", "franka_jenga", "--source-task-kwargs", "[1]"],
+                                 ["--task", "franka_cube_stack", "--generate-task-kwargs", '"lift"']])
 def test_bad_arguments_are_refused(recipe, bad):
     with pytest.raises(SystemExit):
         recipe.parse_args(bad)
@@ -106,3 +107,10 @@ def test_source_task_kwargs_go_to_record_source_only(recipe):
     assert not any("task_kwargs" in a for a in cmds["generated"])
     assert not any(a.startswith("--task_kwargs") for a in recipe.data_commands(recipe.parse_args(
         ["--task", "franka_jenga"]))["source"])
+
+
+def test_generate_task_kwargs_go_to_generate_only(recipe):
+    args = recipe.parse_args(["--task", "franka_cube_stack", "--generate-task-kwargs", '{"grasp_end": "lift"}'])
+    cmds = recipe.data_commands(args)
+    assert cmds["generated"][-1] == '--task_kwargs={"grasp_end": "lift"}'
+    assert not any("task_kwargs" in a for a in cmds["source"])
