@@ -48,6 +48,10 @@ class SubtaskSpec:
             ``soft`` / ``soft-rpm`` generation a rigid subtask gets the rigid object-frame transform.
         registration: explicit registration strategy name (``"tps"``, ``"tps_rpm"``, ``"rigid"``) that overrides the
             mode's choice in ``soft`` / ``soft-rpm`` generation (``mimicgen`` is rigid everywhere); None = by mode.
+        skip_head: source frames dropped from the start of this subtask's segment (after the previous boundary and
+            its offset): a free-space transit there (e.g. a carry toward the next object) is replaced by the
+            interpolation from the previous segment's end straight to the first kept frame, instead of being moved
+            with this subtask's object into a detour. 0 (default) keeps the whole segment (MimicGen).
     """
 
     name: str
@@ -61,9 +65,12 @@ class SubtaskSpec:
     action_noise: float = 0.0
     soft: bool = True
     registration: str | None = None
+    skip_head: int = 0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "term_offset_range", tuple(int(v) for v in self.term_offset_range))
+        if self.skip_head < 0:
+            raise ValueError(f"subtask {self.name!r}: skip_head must be >= 0, got {self.skip_head}")
         if len(self.term_offset_range) != 2:
             raise ValueError(f"subtask {self.name!r}: term_offset_range must be (lo, hi), got {self.term_offset_range}")
 

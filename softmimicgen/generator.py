@@ -259,10 +259,11 @@ def sample_offsets(subtasks: tuple[SubtaskSpec, ...], rng: np.random.Generator, 
     return out
 
 
-def segment_window(seg: SourceSegment, offsets: list[int]) -> tuple[int, int]:
-    """Frames ``[start, end)`` of a segment with the attempt's boundary offsets applied (clipped to the episode)."""
+def segment_window(seg: SourceSegment, offsets: list[int], skip_head: int = 0) -> tuple[int, int]:
+    """Frames ``[start, end)`` of a segment with the attempt's boundary offsets applied and ``skip_head`` frames
+    dropped from its start (the subtask's ``SubtaskSpec.skip_head``), clipped to the episode."""
     i = seg.subtask_index
-    start = seg.start + (offsets[i - 1] if i > 0 else 0)
+    start = seg.start + (offsets[i - 1] if i > 0 else 0) + int(skip_head)
     end = seg.end + offsets[i]
     length = seg.episode.length
     start = int(np.clip(start, 0, length - 1))
@@ -305,7 +306,7 @@ def _choose(env, library: SourceLibrary, config: GenerationConfig, registrar: Re
             raise ValueError(f"no source segment of {arm}/{spec.name} in episodes {sorted(episodes)}")
     t0 = time.perf_counter()
     now = registrar.observe(env, spec, rng)
-    windows = [segment_window(s, offsets) for s in segments]
+    windows = [segment_window(s, offsets, spec.skip_head) for s in segments]
     obj_pose = env.object_pose(spec.object_ref) if spec.selection_strategy == "nearest_object" else None
     cands = []
     fitted: dict[int, tuple[Warp, float]] = {}
@@ -441,7 +442,7 @@ def _plan_pair(env, library: SourceLibrary, config: GenerationConfig, registrar:
         st = states[ref[0]]
         spec = config.subtask(st.subtasks[ref[1]])
         seg = next(s for s in library.candidates(*ref) if s.episode_index == choice.segment.episode_index)
-        window = choice.window if ref == coord.first else segment_window(seg, st.offsets)
+        window = choice.window if ref == coord.first else segment_window(seg, st.offsets, spec.skip_head)
         approach, segment = _warped_segment(env, config, ref[0], st, spec, seg, window, warp)
         planned.append((ref, st, spec, window, approach, segment))
     if coord.synchronize_start and len(planned) == 2:

@@ -63,6 +63,8 @@ def test_offsets_shift_boundaries_but_never_the_last_end():
     first, last = SourceSegment(ep, "arm", 0, SPEC[0], 0, 8), SourceSegment(ep, "arm", 1, SPEC[1], 8, 20)
     assert segment_window(first, [3, 0]) == (0, 11)
     assert segment_window(last, [3, 0]) == (11, 20)  # the next subtask starts where the shifted one ended
+    assert segment_window(last, [3, 0], skip_head=4) == (15, 20)  # skip_head drops frames after the boundary
+    assert segment_window(last, [3, 0], skip_head=50) == (19, 20)  # clipped: at least one frame stays
     assert sample_offsets(SPEC, rng, False) == [0, 0]
 
 

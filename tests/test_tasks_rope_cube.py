@@ -234,3 +234,24 @@ def test_cube_grasp_end_lift_puts_the_boundary_at_the_top_of_the_lift(mode):
             assert lo_z < z[rise + off] < hi_z, (name, off, z[rise + off])
     with pytest.raises(ValueError, match="grasp_end"):
         make_task("franka_cube_stack", cameras=(), grasp_end="lifted")
+
+    # transit="direct": the place segment starts after the carry, with the tool above B (the rise, the sampled
+    # offset and skip_head frames on); the default keeps the whole segment
+    direct = _env("franka_cube_stack", grasp_mode=mode, grasp_end="lift", transit="direct")
+    assert default.task_spec.arms["arm"][1].skip_head == lift.task_spec.arms["arm"][1].skip_head == 0
+    skip = direct.task_spec.arms["arm"][1].skip_head
+    assert skip == direct.CARRY_STEPS
+    pb = lift.data.xpos[lift.cube_b.body_id]
+    tool = []
+    lift.reset(0, "source")
+    demo = lift.make_demonstrator(0)
+    while (action := demo(lift)) is not None:
+        lift.step(action)
+        tool.append(lift.eef_pose()[:3, 3].copy())
+    lo, hi = direct.task_spec.arms["arm"][0].term_offset_range
+    for off in range(lo, hi + 1):
+        p = tool[rise + off + skip]
+        assert np.linalg.norm(p[:2] - pb[:2]) < 0.015 and p[2] > 0.12, (off, p, pb)
+    for bad in ({"transit": "direct"}, {"grasp_end": "lift", "transit": "straight"}):
+        with pytest.raises(ValueError, match="transit"):
+            make_task("franka_cube_stack", cameras=(), **bad)

@@ -53,8 +53,11 @@ class FrankaCubeStackTask(FrankaTaskEnv):
     #: per grasp mode - the top of the scripted demonstrator's lift (pinch: 11 more closing steps + 16 lifting
     #: + ~3 of tracking lag; attach: 3 + 16 + ~3), so the place segment starts with A lifted
     LIFT_TOP_OFFSETS = {"pinch": (27, 30), "attach": (19, 22)}
+    #: ``transit="direct"``: source frames of the demonstrator's carry (lift top -> above B) dropped from the place
+    #: segment, so generation interpolates from above A' straight to above B'
+    CARRY_STEPS = 28
 
-    def __init__(self, grasp_end: str = "grasp", **kwargs) -> None:
+    def __init__(self, grasp_end: str = "grasp", transit: str = "source", **kwargs) -> None:
         """``grasp_end``: where generation ends the ``grasp_cube_a`` subtask in the source demo.
 
         ``"grasp"`` (default; every number measured before 2026-12-17 15:00 UTC): 2-5 steps after the ``grasped``
@@ -62,16 +65,26 @@ class FrankaCubeStackTask(FrankaTaskEnv):
         at table height at B' + R (A_src - B_src), so every generated demo drags A along the table to that point
         before lifting it (500 of the 500 Table 1 demos, median 26 cm, up to 66 cm).
         ``"lift"``: at the top of the demonstrator's lift (:data:`LIFT_TOP_OFFSETS` steps after the rise): the
-        transit to the B-relative segment happens with A in the air. Generation only; the scene, the
-        demonstrator and the success check are the same.
+        transit to the B-relative segment happens with A in the air - but that transit is still the detour to
+        B' + R (A_src - B_src) and back (out and back at the same height), and BC-RNN-GMM learned it worse.
+        ``transit``: ``"source"`` (default) keeps the source's carry in the place segment (moved with B);
+        ``"direct"`` (needs ``grasp_end="lift"``) drops it (:data:`CARRY_STEPS` frames, ``SubtaskSpec.skip_head``),
+        so the generated demo goes from the lift top above A' straight to above B', then lowers and releases.
+        Generation only; the scene, the demonstrator and the success check are the same.
         """
         if grasp_end not in ("grasp", "lift"):
             raise ValueError(f"grasp_end must be 'grasp' or 'lift', got {grasp_end!r}")
+        if transit not in ("source", "direct"):
+            raise ValueError(f"transit must be 'source' or 'direct', got {transit!r}")
+        if transit == "direct" and grasp_end != "lift":
+            raise ValueError("transit='direct' needs grasp_end='lift' (the carry starts at the top of the lift)")
         super().__init__(**kwargs)
-        self.grasp_end = grasp_end
+        self.grasp_end, self.transit = grasp_end, transit
         if grasp_end == "lift":
             grasp, place = self.task_spec.arms["arm"]
             grasp = replace(grasp, term_offset_range=self.LIFT_TOP_OFFSETS[self.grasp_mode])
+            if transit == "direct":
+                place = replace(place, skip_head=self.CARRY_STEPS)
             self.task_spec = replace(self.task_spec, arms={"arm": (grasp, place)})
         self.cube_a: Cube = self._objects["cube_a"]
         self.cube_b: Cube = self._objects["cube_b"]
