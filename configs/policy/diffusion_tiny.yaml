@@ -10,6 +10,8 @@
 # Levers probed 2026-12-17 (strict check, one training seed 0, D' seeds 100000-100019, DDIM 10, 12,000 steps):
 #   100 demos (older wrist-yaw data) 9/20; 200 demos (outputs/ropepol/final/rope_gen200) 11/20; 200 demos with
 #   horizon 16 / 8 action steps (the paper's windows) 9/20 at 1.4x the training CPU - so the windows stay 8 / 4.
+# Steps (200 demos, 3 training seeds, 50 D' rollouts, DDIM 10): 12,000 steps 40 / 42 / 52% (mean 44.7); 20,000
+#   steps (`--steps 20000`, ~16 CPU-min per seed) 60 / 60 / 62% (mean 60.7). The preset keeps 12,000 (other rows).
 #   3 seeds on the 200 demos (50 D' rollouts each): 40 / 42 / 52%, max 52, mean 44.7 +- 5.2
 #   (recipes/diffusion_cpu_rope.py, outputs/diffusion/gen200_h8_12k).
 policy:
