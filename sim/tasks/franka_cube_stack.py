@@ -7,9 +7,10 @@ cube to the hand on close instead.
 Distributions: ``"source"`` (D): A around (0.50, -0.12), B around (0.55, 0.10), +-1.5 cm, yaw +-10 deg;
 ``"target"`` (D'): both anywhere in x 0.40-0.65, y -0.22-0.22 m at least 12 cm apart, yaw +-45 deg.
 
-Generation: ``grasp_end="lift"`` ends the grasp subtask at the top of the source's lift instead of just after the
-grasp, so the generated demos carry A to the B-relative place segment in the air instead of dragging it along the
-table (opt-in; see ``FrankaCubeStackTask.__init__``).
+Generation (opt-in; see ``FrankaCubeStackTask.__init__``): ``grasp_end="lift"`` ends the grasp subtask at the top
+of the source's lift instead of just after the grasp, so the generated demos no longer drag A along the table to the
+B-relative place segment; ``transit="direct"`` (with it) also drops the source's carry, so they go from above A'
+straight to above B'.
 
 Success: A resting on top of B (centres within 60% of B's half size horizontally, A's bottom on B's top within 1 cm,
 A nearly still), A released, and the tool at least 4 cm from A.
