@@ -41,7 +41,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 
 from softmimicgen.card import wilson_interval  # noqa: E402
-from softmimicgen.training import EvalSpec, evaluate_checkpoint, reason_counts  # noqa: E402
+from softmimicgen.datasets import write_json_atomic  # noqa: E402
+from softmimicgen.training import EvalRecord, EvalSpec, evaluate_checkpoint, reason_counts, summarize  # noqa: E402
 
 RUN_RE = re.compile(r"^(?P<group>[^=:]+):(?P<seed>\d+)=(?P<path>.+)$")
 
@@ -73,17 +74,19 @@ def rate(flags: list[bool]) -> dict[str, Any]:
 
 
 def summarize_runs(runs: list[dict[str, Any]], limits: list[int]) -> dict[str, dict[str, Any]]:
-    """Per group and limit: the seeds' success, max over seeds and mean +- std (population std, as Table 1)."""
+    """Per group and limit: the seeds' success and :func:`softmimicgen.training.summarize`'s max over seeds and
+    mean +- std (population std, as Table 1)."""
     groups: dict[str, dict[str, Any]] = {}
     for run in runs:
-        g = groups.setdefault(run["group"], {"seeds": [], **{str(L): [] for L in limits}})
-        g["seeds"].append(run["seed"])
-        for L in limits:
-            g[str(L)].append(run["at"][str(L)]["success"])
+        groups.setdefault(run["group"], {"seeds": [], "runs": []})
+        groups[run["group"]]["seeds"].append(run["seed"])
+        groups[run["group"]]["runs"].append(run)
     for g in groups.values():
+        members = g.pop("runs")
         for L in limits:
-            vals = np.array(g[str(L)])
-            g[f"max_{L}"], g[f"mean_{L}"], g[f"std_{L}"] = float(vals.max()), float(vals.mean()), float(vals.std())
+            summary = summarize([EvalRecord(r["seed"], L, r["at"][str(L)]["success"]) for r in members])
+            g[str(L)] = [r["at"][str(L)]["success"] for r in members]
+            g[f"max_{L}"], g[f"mean_{L}"], g[f"std_{L}"] = summary["max"], summary["mean"], summary["std"]
     return groups
 
 
@@ -181,9 +184,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                   flush=True)
             res = evaluate_checkpoint(ckpt, spec)
             res["cpu_s"] = time.process_time() - t0
-            tmp = cache.with_suffix(".tmp")
-            tmp.write_text(json.dumps({"key": key, "result": res}))
-            tmp.replace(cache)  # atomic: a crash never leaves a half-written cache
+            write_json_atomic(cache, {"key": key, "result": res})  # a crash never leaves a half-written cache
         at = {str(L): rate(success_within(res, L)) for L in limits}
         reasons = [None if s else r for s, r in zip(res["successes"], res["failure_reasons"], strict=True)]
         runs.append({"group": group, "seed": seed, "checkpoint": str(ckpt), "at": at, "steps": res["steps"],

@@ -219,13 +219,15 @@ def test_cube_grasp_end_lift_puts_the_boundary_at_the_top_of_the_lift(mode):
     assert default.task_spec.arms["arm"][0].term_offset_range == (2, 5)  # unchanged default
     assert lift.task_spec.arms["arm"][1] == default.task_spec.arms["arm"][1]
     lift.reset(0, "source")
+    pb = lift.data.xpos[lift.cube_b.body_id].copy()
     demo = lift.make_demonstrator(0)
-    z, held = [], []
+    tool, held = [], []
     while (action := demo(lift)) is not None:
         lift.step(action)
-        z.append(lift.eef_pose()[2, 3])
+        tool.append(lift.eef_pose()[:3, 3].copy())
         held.append(lift.subtask_signals()["grasped"])
     assert lift.is_success(), lift.failure_reason()
+    z = [p[2] for p in tool]
     rise = held.index(True)
     for name, env, (lo_z, hi_z) in (("lift", lift, (0.12, 0.14)), ("grasp", default, (0.0, 0.04))):
         lo, hi = env.task_spec.arms["arm"][0].term_offset_range
@@ -241,13 +243,6 @@ def test_cube_grasp_end_lift_puts_the_boundary_at_the_top_of_the_lift(mode):
     assert default.task_spec.arms["arm"][1].skip_head == lift.task_spec.arms["arm"][1].skip_head == 0
     skip = direct.task_spec.arms["arm"][1].skip_head
     assert skip == direct.CARRY_STEPS
-    pb = lift.data.xpos[lift.cube_b.body_id]
-    tool = []
-    lift.reset(0, "source")
-    demo = lift.make_demonstrator(0)
-    while (action := demo(lift)) is not None:
-        lift.step(action)
-        tool.append(lift.eef_pose()[:3, 3].copy())
     lo, hi = direct.task_spec.arms["arm"][0].term_offset_range
     for off in range(lo, hi + 1):
         p = tool[rise + off + skip]

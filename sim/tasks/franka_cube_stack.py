@@ -80,7 +80,6 @@ class FrankaCubeStackTask(FrankaTaskEnv):
         if transit == "direct" and grasp_end != "lift":
             raise ValueError("transit='direct' needs grasp_end='lift' (the carry starts at the top of the lift)")
         super().__init__(**kwargs)
-        self.grasp_end, self.transit = grasp_end, transit
         if grasp_end == "lift":
             grasp, place = self.task_spec.arms["arm"]
             grasp = replace(grasp, term_offset_range=self.LIFT_TOP_OFFSETS[self.grasp_mode])
