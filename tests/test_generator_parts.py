@@ -65,6 +65,8 @@ def test_offsets_shift_boundaries_but_never_the_last_end():
     assert segment_window(last, [3, 0]) == (11, 20)  # the next subtask starts where the shifted one ended
     assert segment_window(last, [3, 0], skip_head=4) == (15, 20)  # skip_head drops frames after the boundary
     assert segment_window(last, [3, 0], skip_head=50) == (19, 20)  # clipped: at least one frame stays
+    with pytest.raises(ValueError, match="skip_head must be >= 0"):
+        SubtaskSpec("place", "rope", skip_head=-1)
     assert sample_offsets(SPEC, rng, False) == [0, 0]
 
 
