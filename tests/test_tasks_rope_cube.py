@@ -210,12 +210,14 @@ def test_cube_stack_with_attach_grasp():
     assert any(s["grasped"] for s in signals) and env.attached_body() is None
 
 
+@pytest.mark.parametrize("close", ["still", "creep"])
 @pytest.mark.parametrize("mode", ["pinch", "attach"])
-def test_cube_grasp_end_lift_puts_the_boundary_at_the_top_of_the_lift(mode):
+def test_cube_grasp_end_lift_puts_the_boundary_at_the_top_of_the_lift(mode, close):
     """``grasp_end="lift"``: the grasp subtask's end (the ``grasped`` rise + any sampled offset) finds the tool at the
-    top of the scripted lift with A held; the default ends it with A still on the table (the dragging demos)."""
-    default = _env("franka_cube_stack", grasp_mode=mode)
-    lift = _env("franka_cube_stack", grasp_mode=mode, grasp_end="lift")
+    top of the scripted lift with A held; the default ends it with A still on the table (the dragging demos). The
+    same with the demonstrator's creeping close (the source recorded with ``close="creep"``)."""
+    default = _env("franka_cube_stack", grasp_mode=mode, close=close)
+    lift = _env("franka_cube_stack", grasp_mode=mode, grasp_end="lift", close=close)
     assert default.task_spec.arms["arm"][0].term_offset_range == (2, 5)  # unchanged default
     assert lift.task_spec.arms["arm"][1] == default.task_spec.arms["arm"][1]
     lift.reset(0, "source")
@@ -239,7 +241,7 @@ def test_cube_grasp_end_lift_puts_the_boundary_at_the_top_of_the_lift(mode):
 
     # transit="direct": the place segment starts after the carry, with the tool above B (the rise, the sampled
     # offset and skip_head frames on); the default keeps the whole segment
-    direct = _env("franka_cube_stack", grasp_mode=mode, grasp_end="lift", transit="direct")
+    direct = _env("franka_cube_stack", grasp_mode=mode, grasp_end="lift", transit="direct", close=close)
     assert default.task_spec.arms["arm"][1].skip_head == lift.task_spec.arms["arm"][1].skip_head == 0
     skip = direct.task_spec.arms["arm"][1].skip_head
     assert skip == direct.CARRY_STEPS
@@ -250,3 +252,42 @@ def test_cube_grasp_end_lift_puts_the_boundary_at_the_top_of_the_lift(mode):
     for bad in ({"transit": "direct"}, {"grasp_end": "lift", "transit": "straight"}):
         with pytest.raises(ValueError, match="transit"):
             make_task("franka_cube_stack", cameras=(), **bad)
+
+
+@pytest.mark.parametrize("mode", ["pinch", "attach"])
+def test_cube_close_creep_rises_at_constant_speed_and_keeps_the_lift_top(mode):
+    """``close="still"`` (default) holds the target at grasp height through the close; ``"creep"`` raises it
+    ``CLOSE_CREEP_STEP`` every close step, and both reach the same lift top at the same step. Rolled out (pinch),
+    the tool rises in every close step and A rises with it, held."""
+    targets = {}
+    for close in ("still", "creep"):
+        env = _env("franka_cube_stack", grasp_mode=mode, close=close)
+        env.reset(2, "source")
+        demo, plan = env.make_demonstrator(2), []
+        while (action := demo(env)) is not None:  # the targets only: the demonstrator plans open loop
+            plan.append(action[:3])
+        targets[close] = np.array(plan)
+    still, creep = targets["still"], targets["creep"]
+    n = 12 if mode == "pinch" else 4
+    assert len(still) == len(creep)
+    close = slice(40, 40 + n)  # approach 24 + descent 16 steps, then the close
+    np.testing.assert_allclose(still[close, 2], still[39, 2])
+    np.testing.assert_allclose(np.diff(creep[39:40 + n, 2]), env.CLOSE_CREEP_STEP, atol=1e-6)  # float32 actions
+    np.testing.assert_allclose(creep[:40], still[:40])
+    np.testing.assert_allclose(creep[40 + n + 15:], still[40 + n + 15:])  # same lift top (13 cm) and all after
+    assert creep[40 + n + 15, 2] == pytest.approx(0.13)
+    if mode == "pinch":
+        env.reset(2, "source")
+        demo = env.make_demonstrator(2)
+        tool, cube, held = [], [], []
+        for _ in range(40 + n):
+            env.step(demo(env))
+            tool.append(env.eef_pose()[2, 3])
+            cube.append(env.data.xpos[env.cube_a.body_id][2])
+            held.append(env.subtask_signals()["grasped"])
+        assert np.all(np.diff(tool[40:]) > 0.0003) and all(held[40:]), (tool[40:], held[40:])
+        assert cube[-1] - cube[39] > 0.01  # A left the table with the tool during the close
+    assert env.close_mode == "creep" and callable(env.close)  # the option does not shadow the env's close()
+    for bad in ("creeping", None):
+        with pytest.raises(ValueError, match="close must be"):
+            make_task("franka_cube_stack", cameras=(), close=bad)

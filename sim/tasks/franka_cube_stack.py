@@ -12,6 +12,8 @@ of the source's lift instead of just after the grasp, so the generated demos no 
 B-relative place segment; ``transit="direct"`` (with it) also drops the source's carry, so they go from above A'
 straight to above B'.
 
+Demonstrator (opt-in): ``close="creep"`` raises the tool slowly while the fingers close instead of holding it still.
+
 Success: A resting on top of B (centres within 60% of B's half size horizontally, A's bottom on B's top within 1 cm,
 A nearly still), A released, and the tool at least 4 cm from A.
 """
@@ -57,8 +59,14 @@ class FrankaCubeStackTask(FrankaTaskEnv):
     #: ``transit="direct"``: source frames of the demonstrator's carry (lift top -> above B) dropped from the place
     #: segment, so generation interpolates from above A' straight to above B'
     CARRY_STEPS = 28
+    #: demonstrator, ``close="creep"``: the tool's rise per control step (m; 4 cm/s at 20 Hz) while the fingers
+    #: close - 2.4 cm over the 12 pinch steps, 8 mm over the 4 attach steps. 2 mm, not 1: the generated demos' action
+    #: noise (5 mm std per axis per step) makes the tool jitter 3.2 mm per step (median) at grasp height, so the creep
+    #: should add up to well above that within a 10-frame window; the pinch holds (A rises with the tool from the
+    #: first closing step and keeps its offset to the tool through the lift, source seeds 0-4)
+    CLOSE_CREEP_STEP = 0.002
 
-    def __init__(self, grasp_end: str = "grasp", transit: str = "source", **kwargs) -> None:
+    def __init__(self, grasp_end: str = "grasp", transit: str = "source", close: str = "still", **kwargs) -> None:
         """``grasp_end``: where generation ends the ``grasp_cube_a`` subtask in the source demo.
 
         ``"grasp"`` (default; every number measured before 2026-12-17 15:00 UTC): 2-5 steps after the ``grasped``
@@ -72,6 +80,14 @@ class FrankaCubeStackTask(FrankaTaskEnv):
         ``"direct"`` (needs ``grasp_end="lift"``) drops it (:data:`CARRY_STEPS` frames, ``SubtaskSpec.skip_head``),
         so the generated demo goes from the lift top above A' straight to above B', then lowers and releases.
         Generation only; the scene, the demonstrator and the success check are the same.
+
+        ``close`` (scripted demonstrator only): ``"still"`` (default; every number measured before 2026-12-17 18:00
+        UTC) holds the tool motionless at grasp height while the fingers close (12 control steps in pinch, 4 in
+        attach); the gripper observation saturates after ~4, so the rest are identical frames whose next target
+        (hold or lift) the observations do not tell. ``"creep"`` spends those steps raising the tool at constant
+        speed (:data:`CLOSE_CREEP_STEP`, 2 mm per control step: 2.4 cm in pinch; one-step segments), so every frame of
+        the close differs from the last; the lift then starts that much higher and still ends at 13 cm, at the same
+        step (:data:`LIFT_TOP_OFFSETS` hold for both).
         """
         if grasp_end not in ("grasp", "lift"):
             raise ValueError(f"grasp_end must be 'grasp' or 'lift', got {grasp_end!r}")
@@ -79,6 +95,9 @@ class FrankaCubeStackTask(FrankaTaskEnv):
             raise ValueError(f"transit must be 'source' or 'direct', got {transit!r}")
         if transit == "direct" and grasp_end != "lift":
             raise ValueError("transit='direct' needs grasp_end='lift' (the carry starts at the top of the lift)")
+        if close not in ("still", "creep"):
+            raise ValueError(f"close must be 'still' or 'creep', got {close!r}")
+        self.close_mode = close  # not `self.close`: that is the env's close() method
         super().__init__(**kwargs)
         if grasp_end == "lift":
             grasp, place = self.task_spec.arms["arm"]
@@ -138,7 +157,9 @@ class FrankaCubeStackTask(FrankaTaskEnv):
 
     # --- scripted demonstrator --------------------------------------------------------------------------------------
     def make_demonstrator(self, seed: int = 0):
-        """Top-down grasp of A aligned with its faces, lift 10 cm, carry over B, lower onto it, open, retract."""
+        """Top-down grasp of A aligned with its faces, lift to 13 cm, carry over B, lower onto it, open, retract.
+
+        ``close="creep"``: the close rises :data:`CLOSE_CREEP_STEP` per step instead of holding still."""
         rng = np.random.default_rng(seed)
         pa, pb = self.data.xpos[self.cube_a.body_id].copy(), self.data.xpos[self.cube_b.body_id].copy()
         ra, rb = self.data.xmat[self.cube_a.body_id].reshape(3, 3), self.data.xmat[self.cube_b.body_id].reshape(3, 3)
@@ -149,10 +170,15 @@ class FrankaCubeStackTask(FrankaTaskEnv):
         z_place = pb[2] + hb + ha + 0.006
         z_high = 0.13
         close_steps = 12 if self.grasp_mode == "pinch" else 4
+        if self.close_mode == "creep":  # one-step segments: the target rises CLOSE_CREEP_STEP per control step
+            close = [Segment(down_pose(np.r_[pa[:2], z_grasp + self.CLOSE_CREEP_STEP * k], ya), 1.0, 1)
+                     for k in range(1, close_steps + 1)]
+        else:
+            close = [Segment(down_pose(np.r_[pa[:2], z_grasp], ya), 1.0, close_steps)]
         segs = [
             Segment(down_pose(np.r_[pa[:2], z_grasp + 0.10], ya), 0.0, 24),
             Segment(down_pose(np.r_[pa[:2], z_grasp], ya), 0.0, 16),
-            Segment(down_pose(np.r_[pa[:2], z_grasp], ya), 1.0, close_steps),
+            *close,
             Segment(down_pose(np.r_[pa[:2], z_high], ya), 1.0, 16),
             Segment(down_pose(np.r_[pb[:2], z_high], yb), 1.0, 28),
             Segment(down_pose(np.r_[pb[:2], z_place], yb), 1.0, 16),
