@@ -554,9 +554,10 @@ def _generate_locked(run: RunConfig, cfg: GenerationConfig, work: Path, done: di
     pending: dict[Future, int] = {}
     attempts_done = sum(len(r["attempts"]) for r in done.values())
     succ_done = sum(r["num_success"] for r in done.values())
-    bar = tqdm(total=run.max_attempts, initial=attempts_done, desc=f"generate {cfg.task} [{cfg.mode}]",
-               unit="attempt", disable=not run.show_progress)
-    bar.set_postfix(success=succ_done)
+    # counts successful demos towards --num_demos (what the run is for); attempts and the success rate alongside
+    bar = tqdm(total=run.num_demos, initial=min(succ_done, run.num_demos), desc=f"generate {cfg.task} [{cfg.mode}]",
+               unit="demo", disable=not run.show_progress)
+    bar.set_postfix_str(_attempts_postfix(attempts_done, succ_done, run.max_attempts))
     next_shard = 0
     interrupted = finished_loop = False
     try:
@@ -575,8 +576,12 @@ def _generate_locked(run: RunConfig, cfg: GenerationConfig, work: Path, done: di
             if not pending:
                 break
             finished, _ = wait(list(pending), timeout=0.5, return_when=FIRST_COMPLETED)
-            new_attempts, new_succ = _drain(progress_q, bar)
+            new_attempts, new_succ = _drain(progress_q)
+            attempts_done += new_attempts
             succ_done += new_succ
+            if new_attempts:  # the postfix first, so the bar's redraw shows both at once
+                bar.set_postfix_str(_attempts_postfix(attempts_done, succ_done, run.max_attempts), refresh=False)
+                bar.update(min(succ_done, run.num_demos) - bar.n)
             for fut in finished:
                 index = pending.pop(fut)
                 try:
@@ -586,8 +591,6 @@ def _generate_locked(run: RunConfig, cfg: GenerationConfig, work: Path, done: di
                                           "shards are kept: fix that and rerun the same command to resume") from e
                 done[rec["index"]] = rec
                 clock.save()
-            if new_attempts:
-                bar.set_postfix(success=succ_done, rate=f"{succ_done / max(bar.n, 1):.0%}")
         finished_loop = True
     except KeyboardInterrupt:
         interrupted = True
@@ -701,7 +704,7 @@ def _progress_queue(workers: int):
     return queue.SimpleQueue(), threading.Event(), None
 
 
-def _drain(q, bar) -> tuple[int, int]:
+def _drain(q) -> tuple[int, int]:
     """Count the attempts reported since the last call: (attempts, successes)."""
     n = succ = 0
     while True:
@@ -709,9 +712,13 @@ def _drain(q, bar) -> tuple[int, int]:
             _, ok = q.get_nowait()
         except (queue.Empty, EOFError, OSError):
             return n, succ
-        bar.update(1)
         n += 1
         succ += bool(ok)
+
+
+def _attempts_postfix(attempts: int, successes: int, max_attempts: int) -> str:
+    """The bar's postfix: attempts used of ``--max_attempts`` and the success rate so far."""
+    return f"attempts={attempts}/{max_attempts}, success rate={successes / max(attempts, 1):.0%}"
 
 
 def finish(run: RunConfig, work: Path, done: dict[int, dict[str, Any]], num_shards: int, clock: _RunClock,
@@ -759,6 +766,9 @@ def finish(run: RunConfig, work: Path, done: dict[int, dict[str, Any]], num_shar
                       sidecar={**read_sidecar(shards[0][0]), "kind": "generated", "command": _command_identity(run)},
                       stats=stats, records=records, title=f"{run.generation.task} [{run.generation.mode}]",
                       source=run.source)
+    if run.show_progress:
+        kept = sum(1 for r in records if r["success"])
+        print(f"merging {len(shards)} shards ({kept} demos) into {run.output} ...", file=sys.stderr, flush=True)
     if isinstance(executor, LocalProcessExecutor):
         executor.submit(write_outputs, plan).result()
     else:

@@ -204,6 +204,9 @@ def test_a_successful_multi_worker_run_is_quiet(source, tmp_path):
         assert noise not in text, text[-3000:]
     assert "--workers=1000 capped at" in res.stderr
     assert "3/" in res.stdout and check_dataset(out)["total_episodes"] == 3
+    # the bar counts demos towards --num_demos (not attempts towards --max_attempts), attempts in its postfix
+    assert "3/3 [" in res.stderr and "/12, success rate=" in res.stderr, res.stderr[-3000:]
+    assert "merging " in res.stderr and "(3 demos)" in res.stderr
 
 
 def test_a_work_directory_killed_before_its_run_json_is_started_afresh(source, tmp_path, capsys):
