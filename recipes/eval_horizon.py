@@ -121,11 +121,12 @@ def plot(runs: list[dict[str, Any]], short: int, long: int, path: Path, title: s
     fig, ax = plt.subplots(figsize=(6.5, 4))
     limits = np.arange(0, long + 1)
     colours = {g: f"C{i}" for i, g in enumerate(dict.fromkeys(r["group"] for r in runs))}
-    styles = ["-", "--", ":", "-."]
+    # seeds by line style: eight distinct dash patterns before one repeats
+    styles = ["-", "--", ":", "-.", (0, (8, 2)), (0, (1, 4)), (0, (5, 1, 1, 1, 1, 1)), (0, (3, 3))]
     for run in runs:
         steps = np.array([n for s, n in zip(run["successes"], run["steps"], strict=True) if s])
         curve = [100 * np.sum(steps <= L) / len(run["steps"]) for L in limits]
-        ax.plot(limits, curve, color=colours[run["group"]], ls=styles[run["seed"] % 4], lw=1.4,
+        ax.plot(limits, curve, color=colours[run["group"]], ls=styles[run["seed"] % len(styles)], lw=1.4,
                 label=f"{run['group']} s{run['seed']}")
     ax.axvline(short, color="k", ls="--", lw=0.8)
     ax.text(short, 2, f" task limit {short}", fontsize=7)
