@@ -129,13 +129,13 @@ def plot(runs: list[dict[str, Any]], short: int, long: int, path: Path, title: s
         ax.plot(limits, curve, color=colours[run["group"]], ls=styles[run["seed"] % len(styles)], lw=1.4,
                 label=f"{run['group']} s{run['seed']}")
     ax.axvline(short, color="k", ls="--", lw=0.8)
-    ax.text(short, 2, f" task limit {short}", fontsize=7)
+    ax.text(short, 2, f"task limit {short} ", fontsize=7, ha="right")  # left of the line, clear of the legend
     ax.set_xlabel("rollout step limit (control steps)")
     ax.set_ylabel("success within the limit (%)")
     ax.set_ylim(0, 102)
     ax.set_xlim(0, long)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="upper left")
+    ax.legend(fontsize=7, loc="lower right")  # cumulative curves rise late: that corner stays empty
     ax.set_title(title, fontsize=9)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
