@@ -767,8 +767,8 @@ def finish(run: RunConfig, work: Path, done: dict[int, dict[str, Any]], num_shar
                       stats=stats, records=records, title=f"{run.generation.task} [{run.generation.mode}]",
                       source=run.source)
     if run.show_progress:
-        kept = sum(1 for r in records if r["success"])
-        print(f"merging {len(shards)} shards ({kept} demos) into {run.output} ...", file=sys.stderr, flush=True)
+        print(f"merging {len(shards)} shards ({run.num_demos - need} demos) into {run.output} ...", file=sys.stderr,
+              flush=True)
     if isinstance(executor, LocalProcessExecutor):
         executor.submit(write_outputs, plan).result()
     else:
