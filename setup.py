@@ -17,5 +17,5 @@ setup(
     packages=packages,
     package_dir=ROOTS,
     # presets/*.yaml: the generate presets (``--config=franka_rope``), shipped so they work from a wheel install
-    package_data={name: ["*.yaml", "*.xml", "assets/*", "presets/*.yaml"] for name in packages},
+    package_data={name: ["*.yaml", "*.xml", "*.c", "assets/*", "presets/*.yaml"] for name in packages},
 )

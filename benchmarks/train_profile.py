@@ -16,14 +16,17 @@ alike; medians of per-step times are reported, and the end-to-end / model-only r
         --dataset /tmp/p/gen [--presets bc_rnn_gmm_tiny diffusion_tiny bc_rnn_gmm_lowdim] [--json out.json]
 
 ``--compare-update`` times only the fast path end to end for code variants (``--variants``, see :data:`VARIANTS`:
-``legacy`` = before the fused optimizer, ``before`` = the GMM loss op by op and per-key gathers, ``now`` = the
-fused GMM head / NLL node and the precomputed batch windows, ``now_ftz`` = ``now`` with denormals flushed),
+``legacy`` = before the fused optimizer, ``before`` = the GMM loss op by op and per-key gathers, ``fused`` = the
+fused GMM head / NLL node and the precomputed batch windows, ``now`` = ``fused`` + the direct clip / Adam step (the
+default), ``now_ftz`` = ``now`` with denormals flushed, ``kernels`` = ``now`` with the policy's
+``cpu_kernels=True``),
 interleaved, wall-clock and CPU time per step.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import os
 import statistics
@@ -133,12 +136,15 @@ def legacy_update(trainer: Any, batch: dict[str, Any]) -> float:
     return float(loss.detach())
 
 
-#: --compare-update variants: name -> (fused Adam, fused GMM loss, planned batch gather, flush denormals)
-VARIANTS: dict[str, tuple[bool, bool, bool, bool]] = {
-    "legacy": (False, False, False, False),  # before the fused-optimizer change (legacy_update)
-    "before": (True, False, False, False),  # fused Adam; GMM loss op by op, per-key gathers (commit 8e0c3b7)
-    "now": (True, True, True, False),  # + fused GMM head / NLL node, precomputed windows + one block gather
-    "now_ftz": (True, True, True, True),  # + torch.set_flush_denormal(True) during the round
+#: --compare-update variants: name -> (fused Adam, fused GMM loss, planned batch gather, flush denormals,
+#: the policy's ``cpu_kernels``, the trainer's direct clip + Adam step)
+VARIANTS: dict[str, tuple[bool, bool, bool, bool, bool, bool]] = {
+    "legacy": (False, False, False, False, False, False),  # before the fused-optimizer change (legacy_update)
+    "before": (True, False, False, False, False, False),  # fused Adam; GMM loss op by op, per-key gathers (8e0c3b7)
+    "fused": (True, True, True, False, False, False),  # + fused GMM head / NLL node, precomputed windows + block gather
+    "now": (True, True, True, False, False, True),  # + the direct clip + fused Adam step (bit-identical; the default)
+    "now_ftz": (True, True, True, True, False, True),  # now + torch.set_flush_denormal(True) during the round
+    "kernels": (True, True, True, False, True, True),  # now + cpu_kernels=True (compiled LSTM / GMM-loss kernels)
 }
 
 
@@ -154,8 +160,12 @@ def compare_update(preset: str, dataset: Path, rounds: int, steps: int, work: Pa
     cfg = parse_train_config(train_flags(dataset, flags, steps=10**6, seed=0, output_dir=work / preset))
     runs: dict[str, tuple[Any, Any, bool]] = {}
     for name in variants:
-        fused_adam, fused_loss, planned, ftz = VARIANTS[name]
-        tr = make_trainer(cfg, fused=fused_adam)
+        fused_adam, fused_loss, planned, ftz, kernels, direct = VARIANTS[name]
+        variant_cfg = copy.deepcopy(cfg)  # the policy keeps its config object: one per variant
+        if hasattr(variant_cfg.policy, "cpu_kernels"):
+            variant_cfg.policy.cpu_kernels = kernels
+        tr = make_trainer(variant_cfg, fused=fused_adam)
+        tr.direct_step = direct
         if hasattr(tr.policy, "fused_loss"):
             tr.policy.fused_loss = fused_loss
 
@@ -218,8 +228,8 @@ def main() -> None:
     p.add_argument("--json", default=None)
     p.add_argument("--compare-update", action="store_true",
                    help="only time the fast path's code variants end to end, interleaved (--variants)")
-    p.add_argument("--variants", nargs="+", default=["before", "now"], choices=sorted(VARIANTS),
-                   help="--compare-update variants (default: before now)")
+    p.add_argument("--variants", nargs="+", default=["fused", "now", "kernels"], choices=sorted(VARIANTS),
+                   help="--compare-update variants (default: fused now kernels)")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     rows = []

@@ -40,6 +40,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from softmimicgen.optim_step import DirectAdamStep
+
 LEROBOT_PLUGIN = "softmimicgen.lerobot_plugin"
 #: columns lerobot's ``__getitem__`` returns besides the features (copied into batches for fidelity)
 INDEX_COLUMNS = ("timestamp", "frame_index", "episode_index", "index", "task_index")
@@ -307,8 +309,12 @@ class Trainer:
     update_s: list[float] = field(default_factory=list)
     #: whether the optimizer runs torch's fused Adam / AdamW kernel (see :func:`fuse_optimizer`)
     fused_optimizer: bool = False
+    #: clip + Adam step + zero_grad through :class:`~softmimicgen.optim_step.DirectAdamStep` (bit-identical; built
+    #: after the first step, where it applies)
+    direct_step: bool = True
     _params: list[Tensor] | None = field(default=None, repr=False)
     _foreach_clip: bool = field(default=False, repr=False)
+    _direct: Any = field(default=None, repr=False)
 
     def next_batch(self) -> dict[str, Any]:
         """The next training batch, normalised (what lerobot-train feeds ``update_policy``)."""
@@ -321,21 +327,28 @@ class Trainer:
         """One optimizer step, as lerobot's ``update_policy`` (single process, no autocast on CPU).
 
         The same operations in the same order; cheaper where the result is the same: ``train()`` only when the
-        policy is not in training mode already, and the gradient norm over a cached parameter list with the
-        multi-tensor kernels when the device has them (``clip_grad_norm_(foreach=...)``)."""
+        policy is not in training mode already, the gradient norm over a cached parameter list with the
+        multi-tensor kernels when the device has them (``clip_grad_norm_(foreach=...)``), and from the second step
+        on clip + fused Adam + zero_grad as direct kernel calls (:class:`~softmimicgen.optim_step.DirectAdamStep`,
+        bit-identical) where they apply."""
         policy = self.policy
         if not policy.training:
             policy.train()
         loss, _ = policy.forward(batch)
         loss.backward()
         clip = self.cfg.optimizer.grad_clip_norm
+        max_norm = clip if clip > 0 else float("inf")
         if self._params is None:
             self._params = [p for p in policy.parameters() if p.requires_grad]
             self._foreach_clip = _foreach_supported(self._params)
-        torch.nn.utils.clip_grad_norm_(self._params, clip if clip > 0 else float("inf"), error_if_nonfinite=False,
-                                       foreach=self._foreach_clip or None)
-        self.optimizer.step()
-        self.optimizer.zero_grad()
+        if not (self._direct and self._direct()):
+            torch.nn.utils.clip_grad_norm_(self._params, max_norm, error_if_nonfinite=False,
+                                           foreach=self._foreach_clip or None)
+            self.optimizer.step()
+            self.optimizer.zero_grad()
+            if self._direct is None:  # after the first step the optimizer state exists: try once
+                built = DirectAdamStep.build(self.optimizer, self._params, max_norm) if self.direct_step else None
+                self._direct = built or False
         if self.scheduler is not None:
             self.scheduler.step()
         if hasattr(policy, "update") and callable(policy.update):

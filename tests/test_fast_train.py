@@ -199,6 +199,41 @@ def test_fused_optimizer_follows_the_per_tensor_adam(toy_data, tmp_path):
 
 
 @pytest.mark.parametrize("schedule", ["constant", "cosine"])
+def test_direct_optimizer_step_is_bit_identical(toy_data, tmp_path, schedule):
+    """The trainer's direct clip + fused Adam + zero_grad (from the second step on) against torch's
+    clip_grad_norm_ / optimizer.step() / zero_grad(): the same losses, weights and optimizer state, bit for bit."""
+    cfg = parse_train_config(_flags(toy_data, "bc_rnn_gmm_tiny", tmp_path / "o", steps=7,
+                                    optimizer_lr_schedule=schedule, optimizer_warmup_steps=2))
+    direct, plain = make_trainer(cfg), make_trainer(cfg)
+    plain.direct_step = False
+    for _ in range(7):
+        assert direct.train_step() == plain.train_step()
+    assert direct._direct and plain._direct is False
+    assert all(torch.equal(p, q) for p, q in zip(direct.policy.parameters(), plain.policy.parameters(), strict=True))
+    a, b = direct.optimizer.state_dict(), plain.optimizer.state_dict()
+    assert all(torch.equal(a["state"][k][n], b["state"][k][n]) for k in a["state"] for n in a["state"][k])
+    assert a["param_groups"] == b["param_groups"]
+
+
+def test_cpu_kernels_train_like_the_torch_path(toy_data, tmp_path):
+    """``--set cpu_kernels=true``: the same loss at the first step (same weights), close losses after, and the
+    checkpoint config records the flag (inference is unchanged: the kernels only train)."""
+    from softmimicgen.policies.bc_rnn_gmm import cpu_kernels
+
+    if cpu_kernels.load() is None:
+        pytest.skip("no C compiler here: the kernels cannot be built")
+    plain = make_trainer(parse_train_config(_flags(toy_data, "bc_rnn_gmm_tiny", tmp_path / "a", steps=5)))
+    fast = make_trainer(parse_train_config(_flags(toy_data, "bc_rnn_gmm_tiny", tmp_path / "b", steps=5,
+                                                  cpu_kernels=True)))
+    assert fast.policy.config.cpu_kernels and not plain.policy.config.cpu_kernels
+    losses = [(fast.train_step(), plain.train_step()) for _ in range(5)]
+    assert losses[0][0] == pytest.approx(losses[0][1], rel=1e-5)
+    assert all(a == pytest.approx(b, rel=1e-3, abs=1e-3) for a, b in losses)
+    saved = json.loads((fast.save() / "config.json").read_text())
+    assert saved["cpu_kernels"] is True
+
+
+@pytest.mark.parametrize("schedule", ["constant", "cosine"])
 def test_bc_rnn_gmm_lr_schedule(toy_data, tmp_path, schedule):
     """``optimizer_lr_schedule=cosine``: lerobot's cosine annealing over the run's steps (lr 0 at the end);
     ``constant``: no scheduler (robomimic)."""

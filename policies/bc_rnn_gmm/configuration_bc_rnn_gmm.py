@@ -45,6 +45,13 @@ class BCRNNGMMConfig(PreTrainedConfig):
         crop_shape: (H, W) random crop during training, centre crop at inference; None = no crop.
         use_group_norm: replace the backbone's BatchNorm by GroupNorm (16 channels per group).
         optimizer_*: Adam settings; ``optimizer_grad_clip_norm`` clips the global gradient norm.
+        cpu_kernels: train the LSTM and the GMM head's loss through SoftMimicGen's compiled CPU kernels
+            (:mod:`.cpu_kernels`: each LSTM layer's time loop and the loss's elementwise part in one C call; built
+            with the system C compiler on first use). Same values as torch's ops to float rounding, not bit for bit,
+            so a seed trains a different (statistically equivalent) policy. Used where it applies (CPU, float32/64,
+            no LSTM dropout, <= 64 modes) and the kernels build; elsewhere, or without a compiler, torch's path
+            runs. Training only: inference and checkpoints are unchanged. Off by default: the published tables
+            were trained with torch's ops.
         optimizer_lr_schedule: ``"constant"`` (robomimic) or ``"cosine"``: linear warm-up over
             ``optimizer_warmup_steps`` steps, then cosine annealing to 0 at the run's last step (lerobot's
             ``cosine_annealing_with_warmup`` scheduler; it spans whatever ``--steps`` the run has).
@@ -86,6 +93,9 @@ class BCRNNGMMConfig(PreTrainedConfig):
     crop_shape: tuple[int, int] | None = (76, 76)
     crop_is_random: bool = True
     use_group_norm: bool = False
+
+    # Training kernels
+    cpu_kernels: bool = False
 
     # Training presets
     optimizer_lr: float = 1e-4

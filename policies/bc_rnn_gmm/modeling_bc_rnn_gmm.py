@@ -21,6 +21,7 @@ from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 from torch import Tensor, nn
 from torch.distributions import Categorical, Independent, MixtureSameFamily, Normal
 
+from . import cpu_kernels
 from .configuration_bc_rnn_gmm import BCRNNGMMConfig
 
 
@@ -287,13 +288,20 @@ class BCRNNGMMPolicy(PreTrainedPolicy):
         if not self.fused_loss:
             return self._forward_reference(batch)
         features = self.model.encode_sequence(batch)
-        out, _ = self.model.rnn(features)
-        hidden = self.model.mlp(out)
         actions = batch[ACTION]
         pad = batch.get(f"{ACTION}_is_pad")
-        valid = hidden.new_ones(actions.shape[:-1]) if pad is None else (~pad.bool()).to(hidden.dtype)
-        # fused head + loss (one autograd node; = gmm_log_prob on self.model.head.params(hidden), masked mean)
-        loss, std_mean = gmm_head_nll(self.model.head, hidden, actions, valid)
+        valid = features.new_ones(actions.shape[:-1]) if pad is None else (~pad.bool()).to(features.dtype)
+        if self.config.cpu_kernels and cpu_kernels.lstm_applies(self.model.rnn, features) and \
+                cpu_kernels.head_applies(features, self.model.head.num_modes):
+            # compiled kernels, rows in (time, batch) order throughout: the loss is a masked mean over rows
+            hidden = self.model.mlp(cpu_kernels.lstm_time_major(self.model.rnn, features))
+            loss, std_mean = cpu_kernels.gmm_head_nll(self.model.head, hidden, actions.transpose(0, 1),
+                                                      valid.transpose(0, 1))
+        else:
+            out, _ = self.model.rnn(features)
+            hidden = self.model.mlp(out)
+            # fused head + loss (one autograd node; = gmm_log_prob on self.model.head.params(hidden), masked mean)
+            loss, std_mean = gmm_head_nll(self.model.head, hidden, actions, valid)
         return loss, {"log_likelihood": float(-loss.detach()), "std_mean": float(std_mean)}
 
     def _forward_reference(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
