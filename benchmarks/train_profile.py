@@ -149,14 +149,17 @@ VARIANTS: dict[str, tuple[bool, bool, bool, bool, bool, bool]] = {
 
 
 def compare_update(preset: str, dataset: Path, rounds: int, steps: int, work: Path,
-                   variants: tuple[str, ...] = ("before", "now")) -> dict[str, Any]:
+                   variants: tuple[str, ...] = ("before", "now"),
+                   overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     """End-to-end fast-path steps (batch + update) of code variants (:data:`VARIANTS`), interleaved in rounds on
-    one trainer per variant with the same seed: wall-clock and process CPU time per step (medians over rounds)."""
+    one trainer per variant with the same seed: wall-clock and process CPU time per step (medians over rounds),
+    and each variant's speed-up over the first one (the median over rounds of the per-round time ratio: a paired
+    figure, steadier than a ratio of medians when the machine's speed drifts)."""
     from softmimicgen.policies.presets import policy_flags
 
     from softmimicgen.training import lowdim_input_features
 
-    flags = policy_flags(preset, overrides={"input_features": lowdim_input_features(dataset)})
+    flags = policy_flags(preset, overrides={"input_features": lowdim_input_features(dataset), **(overrides or {})})
     cfg = parse_train_config(train_flags(dataset, flags, steps=10**6, seed=0, output_dir=work / preset))
     runs: dict[str, tuple[Any, Any, bool]] = {}
     for name in variants:
@@ -189,13 +192,16 @@ def compare_update(preset: str, dataset: Path, rounds: int, steps: int, work: Pa
             cpu[name].append((time.process_time() - c0) / steps)
             torch.set_flush_denormal(False)
     first = next(iter(runs.values()))[0]
-    out: dict[str, Any] = {"preset": preset, "frames": first.frames.num_frames, "rounds": rounds, "steps": steps,
-                           "variants": list(variants), "load_start": _load_at_start, "load": os.getloadavg()[0]}
+    out: dict[str, Any] = {"preset": preset, "overrides": overrides or {}, "frames": first.frames.num_frames,
+                           "rounds": rounds, "steps": steps, "variants": list(variants),
+                           "load_start": _load_at_start, "load": os.getloadavg()[0]}
+    base = next(iter(runs))
     for name in runs:
         out[f"{name}_wall_steps_per_s"] = 1 / statistics.median(wall[name])
         out[f"{name}_cpu_steps_per_s"] = 1 / statistics.median(cpu[name])
         out[f"{name}_best_wall_steps_per_s"] = 1 / min(wall[name])
         out[f"{name}_best_cpu_steps_per_s"] = 1 / min(cpu[name])
+        out[f"{name}_paired_speedup_cpu"] = statistics.median(a / b for a, b in zip(cpu[base], cpu[name], strict=True))
     return out
 
 
@@ -230,14 +236,25 @@ def main() -> None:
                    help="only time the fast path's code variants end to end, interleaved (--variants)")
     p.add_argument("--variants", nargs="+", default=["fused", "now", "kernels"], choices=sorted(VARIANTS),
                    help="--compare-update variants (default: fused now kernels)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=JSON",
+                   help="--compare-update: a policy config override for every variant (e.g. rnn_hidden_dim=128)")
     args = p.parse_args()
+    overrides = {}
+    for item in args.overrides:
+        key, sep, value = item.partition("=")
+        if not sep:
+            p.error(f"--set takes KEY=JSON, got {item!r}")
+        try:
+            overrides[key] = json.loads(value)
+        except json.JSONDecodeError:
+            p.error(f"--set {key}: {value!r} is not JSON")
     torch.set_num_threads(args.threads)
     rows = []
     if args.compare_update:
         with tempfile.TemporaryDirectory() as tmp:
             for preset in args.presets:
                 rows.append(compare_update(preset, args.dataset, args.rounds, args.steps, Path(tmp),
-                                           tuple(args.variants)))
+                                           tuple(args.variants), overrides))
                 print(json.dumps(rows[-1]), flush=True)
         if args.json:
             Path(args.json).write_text(json.dumps(rows, indent=2))

@@ -129,3 +129,25 @@ def test_policy_loss_and_gradients_match_the_torch_path():
     got.backward()
     for (name, a), b in zip(policy.named_parameters(), fast.parameters(), strict=True):
         torch.testing.assert_close(b.grad, a.grad, rtol=1e-4, atol=1e-6, msg=name)
+
+
+def test_policy_falls_back_to_torch_with_one_warning_where_kernels_do_not_apply(caplog):
+    """cpu_kernels=True with LSTM dropout (the kernels have none): torch's path, the same loss, one warning."""
+    from lerobot.configs.types import FeatureType, PolicyFeature
+    from softmimicgen.policies.bc_rnn_gmm.configuration_bc_rnn_gmm import BCRNNGMMConfig
+    from softmimicgen.policies.bc_rnn_gmm.modeling_bc_rnn_gmm import BCRNNGMMPolicy
+
+    cfg = BCRNNGMMConfig(rnn_hidden_dim=8, seq_length=3, rnn_dropout=0.5, cpu_kernels=True, device="cpu",
+                         input_features={"observation.state": PolicyFeature(FeatureType.STATE, (4,))},
+                         output_features={"action": PolicyFeature(FeatureType.ACTION, (2,))})
+    policy = BCRNNGMMPolicy(cfg)
+    batch = {"observation.state": torch.randn(2, 3, 4), "action": torch.rand(2, 3, 2) * 2 - 1}
+    for _ in range(2):
+        torch.manual_seed(5)
+        got, _ = policy.forward(batch)
+        policy.config.cpu_kernels = False
+        torch.manual_seed(5)
+        ref, _ = policy.forward(batch)
+        policy.config.cpu_kernels = True
+        assert torch.equal(got, ref)
+    assert caplog.text.count("do not apply here") == 1

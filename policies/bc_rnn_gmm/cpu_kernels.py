@@ -192,6 +192,7 @@ def load() -> Kernels | None:
     if not kernels.gemm:
         log.warning("cpu_kernels: no BLAS gemm found (torch / scipy); using torch's LSTM and GMM ops")
         return None
+    log.info("cpu_kernels: training the LSTM and the GMM loss through %s", path)
     return kernels
 
 

@@ -10,6 +10,7 @@ All tensors here are normalized by the lerobot pre/post-processors (actions in [
 from __future__ import annotations
 
 import hashlib
+import logging
 import math
 from typing import Any
 
@@ -291,8 +292,7 @@ class BCRNNGMMPolicy(PreTrainedPolicy):
         actions = batch[ACTION]
         pad = batch.get(f"{ACTION}_is_pad")
         valid = features.new_ones(actions.shape[:-1]) if pad is None else (~pad.bool()).to(features.dtype)
-        if self.config.cpu_kernels and cpu_kernels.lstm_applies(self.model.rnn, features) and \
-                cpu_kernels.head_applies(features, self.model.head.num_modes):
+        if self.config.cpu_kernels and self._kernels_apply(features):
             # compiled kernels, rows in (time, batch) order throughout: the loss is a masked mean over rows
             hidden = self.model.mlp(cpu_kernels.lstm_time_major(self.model.rnn, features))
             loss, std_mean = cpu_kernels.gmm_head_nll(self.model.head, hidden, actions.transpose(0, 1),
@@ -303,6 +303,19 @@ class BCRNNGMMPolicy(PreTrainedPolicy):
             # fused head + loss (one autograd node; = gmm_log_prob on self.model.head.params(hidden), masked mean)
             loss, std_mean = gmm_head_nll(self.model.head, hidden, actions, valid)
         return loss, {"log_likelihood": float(-loss.detach()), "std_mean": float(std_mean)}
+
+    def _kernels_apply(self, features: Tensor) -> bool:
+        """Whether the compiled kernels train this batch (``cpu_kernels=True``); says once when they cannot."""
+        ok = cpu_kernels.lstm_applies(self.model.rnn, features) and cpu_kernels.head_applies(
+            features, self.model.head.num_modes)
+        if not ok and not getattr(self, "_kernels_refused", False):
+            self._kernels_refused = True
+            logging.getLogger(__name__).warning(
+                "cpu_kernels=True, but the compiled kernels do not apply here (device %s, dtype %s, LSTM dropout %s, "
+                "%d modes, kernels %s): training through torch's ops", features.device, features.dtype,
+                self.model.rnn.dropout, self.model.head.num_modes,
+                "loaded" if cpu_kernels.load() is not None else "not built")
+        return ok
 
     def _forward_reference(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
         """``forward`` through autograd op by op (the definition the fused path is tested against)."""
