@@ -176,6 +176,71 @@ void FN(smg_lstm_backward)(GEMM_T gemm, int T, int B, int H, const T_ *acts, con
     }
 }
 
+/* Work-buffer layout of one layer in the stack functions below: gates (T, B, G), h (T + 1, B, H), c (T + 1, B, H),
+ * tanh_c (T, B, H); layer l starts at l * FN(lstm_layer_work)(T, B, H). */
+size_t FN(smg_lstm_layer_work)(int T, int B, int H) {
+    return (size_t)T * B * 4 * H + 2 * (size_t)(T + 1) * B * H + (size_t)T * B * H;
+}
+
+/* A whole L-layer LSTM forward from a zero state: x (T, B, I0) time-major; per layer l the torch weights w_ih[l]
+ * (G, I_l) (I_l = I0 for l = 0, else H), w_hh[l] (G, H), b_ih[l], b_hh[l] (G). Fills work (see above); the top
+ * layer's output is its h[1 .. T]. */
+void FN(smg_lstm_stack_forward)(GEMM_T gemm, int L, int T, int B, int I0, int H, const T_ *x, const T_ *const *w_ih,
+                                const T_ *const *w_hh, const T_ *const *b_ih, const T_ *const *b_hh, T_ *work) {
+    const int G = 4 * H, TB = T * B;
+    const T_ one = 1;
+    const size_t stride = FN(smg_lstm_layer_work)(T, B, H);
+    const T_ *inp = x;
+    int in_dim = I0;
+    for (int l = 0; l < L; ++l) {
+        T_ *gates = work + l * stride, *h = gates + (size_t)TB * G, *c = h + (size_t)(T + 1) * B * H;
+        T_ *tanh_c = c + (size_t)(T + 1) * B * H;
+        for (int r = 0; r < TB; ++r) /* gates = b_ih + b_hh, then += inp W_ih^T */
+            for (int j = 0; j < G; ++j) gates[(size_t)r * G + j] = b_ih[l][j] + b_hh[l][j];
+        gemm("T", "N", &G, &TB, &in_dim, &one, w_ih[l], &in_dim, inp, &in_dim, &one, gates, &G);
+        memset(h, 0, sizeof(T_) * (size_t)B * H);
+        memset(c, 0, sizeof(T_) * (size_t)B * H);
+        FN(smg_lstm_forward)(gemm, T, B, H, gates, w_hh[l], h, c, tanh_c, 1);
+        inp = h + (size_t)B * H;
+        in_dim = H;
+    }
+}
+
+/* The stack's backward: dh_top (T, B, H) = dL/d(top layer output); writes the weight gradients dw_ih[l] (G, I_l),
+ * dw_hh[l] (G, H), db_ih[l] = db_hh[l] (G), and dx (T, B, I0) unless NULL. scratch: T B (G + H) + 2 B H values. */
+void FN(smg_lstm_stack_backward)(GEMM_T gemm, int L, int T, int B, int I0, int H, const T_ *x,
+                                 const T_ *const *w_ih, const T_ *const *w_hh, const T_ *work, const T_ *dh_top,
+                                 T_ *const *dw_ih, T_ *const *dw_hh, T_ *const *db_ih, T_ *const *db_hh, T_ *dx,
+                                 T_ *scratch) {
+    const int G = 4 * H, TB = T * B, TB1 = (T - 1) * B;
+    const T_ one = 1, zero = 0;
+    const size_t stride = FN(smg_lstm_layer_work)(T, B, H);
+    T_ *dgates = scratch, *dh_below = dgates + (size_t)TB * G, *dh_rec = dh_below + (size_t)TB * H;
+    T_ *dc_rec = dh_rec + (size_t)B * H;
+    const T_ *dh_out = dh_top;
+    for (int l = L - 1; l >= 0; --l) {
+        const T_ *gates = work + l * stride, *h = gates + (size_t)TB * G, *c = h + (size_t)(T + 1) * B * H;
+        const T_ *tanh_c = c + (size_t)(T + 1) * B * H;
+        const T_ *inp = l == 0 ? x : work + (l - 1) * stride + (size_t)TB * G + (size_t)B * H; /* h[1..T] below */
+        int in_dim = l == 0 ? I0 : H;
+        memset(dh_rec, 0, sizeof(T_) * 2 * (size_t)B * H);
+        memset(db_ih[l], 0, sizeof(T_) * G);
+        FN(smg_lstm_backward)(gemm, T, B, H, gates, c, tanh_c, w_hh[l], dh_out, dgates, dh_rec, dc_rec, db_ih[l]);
+        memcpy(db_hh[l], db_ih[l], sizeof(T_) * G);
+        /* dW_ih = dgates^T inp; dW_hh = dgates[1..T-1]^T h[1..T-1] (h[0] = 0 adds nothing) */
+        gemm("N", "T", &in_dim, &G, &TB, &one, inp, &in_dim, dgates, &G, &zero, dw_ih[l], &in_dim);
+        if (T > 1)
+            gemm("N", "T", &H, &G, &TB1, &one, h + (size_t)B * H, &H, dgates + (size_t)B * G, &G, &zero, dw_hh[l], &H);
+        else
+            memset(dw_hh[l], 0, sizeof(T_) * (size_t)G * H);
+        /* dL/d(layer input) = dgates W_ih: the layer below's dh_out, or dx */
+        T_ *d_in = l > 0 ? dh_below : dx;
+        if (d_in != NULL)
+            gemm("N", "N", &in_dim, &TB, &G, &one, w_ih[l], &in_dim, dgates, &G, &zero, d_in, &in_dim);
+        dh_out = dh_below;
+    }
+}
+
 /* The head's activations over one row's KA means / stds: mean = tanh, std = softplus + min_std, lstd = log(std),
  * sig = sigmoid (the derivative of softplus). */
 static void FN(head_activations)(int KA, const T_ *restrict pm, const T_ *restrict ps, T_ min_std,
@@ -252,6 +317,69 @@ T_ FN(smg_gmm_loglik)(int N, int K, int A, const T_ *pre, const T_ *actions, con
     }
     *std_sum = ssum;
     return total;
+}
+
+/* The whole GMM head + masked mean NLL forward on N rows of hidden (N, D): pre = [means | scales | logits] =
+ * hidden [w_mean; w_scale; w_logit]^T + biases (torch nn.Linear weights (KA, D), (KA, D), (K, D)); then
+ * smg_gmm_loglik. Writes pre (N, 2KA + K), d_pre = d(loss)/d(pre) and out = {loss (nats), mean std}; loss =
+ * -sum valid log p / max(sum valid, 1). scratch: 4KA values. */
+void FN(smg_gmm_head_forward)(GEMM_T gemm, int N, int D, int K, int A, const T_ *hidden, const T_ *w_mean,
+                              const T_ *b_mean, const T_ *w_scale, const T_ *b_scale, const T_ *w_logit,
+                              const T_ *b_logit, const T_ *actions, const T_ *valid, T_ min_std, T_ *pre,
+                              T_ *d_pre, T_ *out, T_ *scratch) {
+    const int KA = K * A, W = 2 * KA + K;
+    const T_ one = 1;
+    for (int n = 0; n < N; ++n) {
+        T_ *p = pre + (size_t)n * W;
+        for (int q = 0; q < KA; ++q) {
+            p[q] = b_mean[q];
+            p[KA + q] = b_scale[q];
+        }
+        for (int k = 0; k < K; ++k) p[2 * KA + k] = b_logit[k];
+    }
+    gemm("T", "N", &KA, &N, &D, &one, w_mean, &D, hidden, &D, &one, pre, &W);
+    gemm("T", "N", &KA, &N, &D, &one, w_scale, &D, hidden, &D, &one, pre + KA, &W);
+    gemm("T", "N", &K, &N, &D, &one, w_logit, &D, hidden, &D, &one, pre + 2 * KA, &W);
+    T_ std_sum, denom = 0;
+    const T_ total = FN(smg_gmm_loglik)(N, K, A, pre, actions, valid, min_std, d_pre, &std_sum, scratch);
+    for (int n = 0; n < N; ++n) denom += valid[n];
+    denom = denom > 1 ? denom : 1;
+    const T_ scale = -(T_)1 / denom;
+    for (size_t q = 0; q < (size_t)N * W; ++q) d_pre[q] *= scale;
+    out[0] = -total / denom;
+    out[1] = std_sum / ((T_)N * KA);
+}
+
+/* Its backward for d(loss) = g: d_hidden (N, D) (unless NULL) = g d_pre W, the weight gradients dw_* = g d_pre^T
+ * hidden and the bias gradients db_* = g * column sums of d_pre. */
+void FN(smg_gmm_head_backward)(GEMM_T gemm, int N, int D, int K, int A, T_ g, const T_ *d_pre, const T_ *hidden,
+                               const T_ *w_mean, const T_ *w_scale, const T_ *w_logit, T_ *d_hidden, T_ *dw_mean,
+                               T_ *db_mean, T_ *dw_scale, T_ *db_scale, T_ *dw_logit, T_ *db_logit) {
+    const int KA = K * A, W = 2 * KA + K;
+    const T_ zero = 0, one = 1;
+    if (d_hidden != NULL) {
+        gemm("N", "N", &D, &N, &KA, &g, w_mean, &D, d_pre, &W, &zero, d_hidden, &D);
+        gemm("N", "N", &D, &N, &KA, &g, w_scale, &D, d_pre + KA, &W, &one, d_hidden, &D);
+        gemm("N", "N", &D, &N, &K, &g, w_logit, &D, d_pre + 2 * KA, &W, &one, d_hidden, &D);
+    }
+    gemm("N", "T", &D, &KA, &N, &g, hidden, &D, d_pre, &W, &zero, dw_mean, &D);
+    gemm("N", "T", &D, &KA, &N, &g, hidden, &D, d_pre + KA, &W, &zero, dw_scale, &D);
+    gemm("N", "T", &D, &K, &N, &g, hidden, &D, d_pre + 2 * KA, &W, &zero, dw_logit, &D);
+    for (int q = 0; q < KA; ++q) db_mean[q] = db_scale[q] = 0;
+    for (int k = 0; k < K; ++k) db_logit[k] = 0;
+    for (int n = 0; n < N; ++n) {
+        const T_ *dp = d_pre + (size_t)n * W;
+        for (int q = 0; q < KA; ++q) {
+            db_mean[q] += dp[q];
+            db_scale[q] += dp[KA + q];
+        }
+        for (int k = 0; k < K; ++k) db_logit[k] += dp[2 * KA + k];
+    }
+    for (int q = 0; q < KA; ++q) {
+        db_mean[q] *= g;
+        db_scale[q] *= g;
+    }
+    for (int k = 0; k < K; ++k) db_logit[k] *= g;
 }
 
 #endif /* SMG_KERNEL_BODY */

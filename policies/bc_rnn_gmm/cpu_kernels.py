@@ -123,7 +123,7 @@ def _scipy_gemm(name: str) -> int | None:
 
 
 class Kernels:
-    """The loaded library: ``lstm_forward`` / ``lstm_backward`` / ``gmm_loglik`` per dtype, with its GEMMs."""
+    """The loaded library: the LSTM stack and GMM head forward / backward per dtype, with its BLAS gemm."""
 
     def __init__(self, path: Path):
         self.path = path
@@ -136,11 +136,15 @@ class Kernels:
             if addr is None:
                 continue
             self.gemm[dtype] = addr
-            getattr(self.lib, f"smg_lstm_forward_{suf}").argtypes = [p, i, i, i, p, p, p, p, p, i]
-            getattr(self.lib, f"smg_lstm_backward_{suf}").argtypes = [p, i, i, i, p, p, p, p, p, p, p, p, p]
-            fn = getattr(self.lib, f"smg_gmm_loglik_{suf}")
-            fn.argtypes = [i, i, i, p, p, p, scalar, p, p, p]
-            fn.restype = scalar
+            getattr(self.lib, f"smg_lstm_layer_work_{suf}").argtypes = [i, i, i]
+            getattr(self.lib, f"smg_lstm_layer_work_{suf}").restype = ctypes.c_size_t
+            getattr(self.lib, f"smg_lstm_stack_forward_{suf}").argtypes = [p, i, i, i, i, i, p, p, p, p, p, p]
+            getattr(self.lib, f"smg_lstm_stack_backward_{suf}").argtypes = [p, i, i, i, i, i, p, p, p, p, p, p, p,
+                                                                             p, p, p, p]
+            getattr(self.lib, f"smg_gmm_head_forward_{suf}").argtypes = [p, i, i, i, i, p, p, p, p, p, p, p, p, p,
+                                                                          scalar, p, p, p, p]
+            getattr(self.lib, f"smg_gmm_head_backward_{suf}").argtypes = [p, i, i, i, i, scalar, p, p, p, p, p, p,
+                                                                           p, p, p, p, p, p]
 
     def supports(self, dtype: torch.dtype) -> bool:
         return dtype in self.gemm
@@ -149,33 +153,51 @@ class Kernels:
     def _suffix(dtype: torch.dtype) -> str:
         return "f32" if dtype == torch.float32 else "f64"
 
-    def lstm_forward(self, gates: Tensor, w_hh: Tensor, h: Tensor, c: Tensor, tanh_c: Tensor,
-                     h0_zero: bool = False) -> None:
-        """One layer over T steps; all tensors contiguous, layouts as in ``cpu_kernels.c``."""
-        t, b, g = gates.shape
-        getattr(self.lib, f"smg_lstm_forward_{self._suffix(gates.dtype)}")(
-            self.gemm[gates.dtype], t, b, g // 4, gates.data_ptr(), w_hh.data_ptr(), h.data_ptr(), c.data_ptr(),
-            tanh_c.data_ptr(), int(h0_zero))
+    def layer_work(self, dtype: torch.dtype, t: int, b: int, h: int) -> int:
+        """Values of one layer's forward work buffer (gates, h, c, tanh(c))."""
+        return int(getattr(self.lib, f"smg_lstm_layer_work_{self._suffix(dtype)}")(t, b, h))
 
-    def lstm_backward(self, acts: Tensor, c: Tensor, tanh_c: Tensor, w_hh: Tensor, dh_out: Tensor,
-                      dgates: Tensor, dh_rec: Tensor, dc_rec: Tensor, dbias: Tensor) -> None:
-        """One layer's backward; ``dh_rec`` / ``dc_rec`` / ``dbias`` zero on entry."""
-        t, b, g = acts.shape
-        getattr(self.lib, f"smg_lstm_backward_{self._suffix(acts.dtype)}")(
-            self.gemm[acts.dtype], t, b, g // 4, acts.data_ptr(), c.data_ptr(), tanh_c.data_ptr(), w_hh.data_ptr(),
-            dh_out.data_ptr(), dgates.data_ptr(), dh_rec.data_ptr(), dc_rec.data_ptr(), dbias.data_ptr())
+    def lstm_stack_forward(self, x: Tensor, w_ih: list[Tensor], w_hh: list[Tensor], b_ih: list[Tensor],
+                           b_hh: list[Tensor], work: Tensor) -> None:
+        """All layers forward from a zero state (x (T, B, I0) time-major, contiguous weights); fills ``work``."""
+        t, b, i0 = x.shape
+        getattr(self.lib, f"smg_lstm_stack_forward_{self._suffix(x.dtype)}")(
+            self.gemm[x.dtype], len(w_ih), t, b, i0, w_hh[0].shape[1], x.data_ptr(), _pointers(w_ih),
+            _pointers(w_hh), _pointers(b_ih), _pointers(b_hh), work.data_ptr())
 
-    def gmm_loglik(self, pre: Tensor, actions: Tensor, valid: Tensor, num_modes: int, min_std: float,
-                   d_pre: Tensor) -> tuple[float, float]:
-        """(sum of valid-weighted log-likelihoods, sum of every std); fills ``d_pre`` with the sum's gradient."""
-        n, a = actions.shape
-        dtype = pre.dtype
-        scratch = torch.empty(4 * num_modes * a, dtype=dtype)
-        std_sum = torch.empty(1, dtype=dtype)
-        total = getattr(self.lib, f"smg_gmm_loglik_{self._suffix(dtype)}")(
-            n, num_modes, a, pre.data_ptr(), actions.data_ptr(), valid.data_ptr(), min_std, d_pre.data_ptr(),
-            std_sum.data_ptr(), scratch.data_ptr())
-        return float(total), float(std_sum)
+    def lstm_stack_backward(self, x: Tensor, w_ih: list[Tensor], w_hh: list[Tensor], work: Tensor, dh_top: Tensor,
+                            dw_ih: list[Tensor], dw_hh: list[Tensor], db_ih: list[Tensor], db_hh: list[Tensor],
+                            dx: Tensor | None, scratch: Tensor) -> None:
+        """All layers backward: fills the weight gradients and ``dx`` (unless None)."""
+        t, b, i0 = x.shape
+        getattr(self.lib, f"smg_lstm_stack_backward_{self._suffix(x.dtype)}")(
+            self.gemm[x.dtype], len(w_ih), t, b, i0, w_hh[0].shape[1], x.data_ptr(), _pointers(w_ih),
+            _pointers(w_hh), work.data_ptr(), dh_top.data_ptr(), _pointers(dw_ih), _pointers(dw_hh),
+            _pointers(db_ih), _pointers(db_hh), None if dx is None else dx.data_ptr(), scratch.data_ptr())
+
+    def gmm_head_forward(self, hidden: Tensor, weights: list[Tensor], actions: Tensor, valid: Tensor,
+                         num_modes: int, min_std: float, pre: Tensor, d_pre: Tensor, out: Tensor,
+                         scratch: Tensor) -> None:
+        """Head + masked mean NLL (``weights``: w_mean, b_mean, w_scale, b_scale, w_logit, b_logit, contiguous)."""
+        n, d = hidden.shape
+        getattr(self.lib, f"smg_gmm_head_forward_{self._suffix(hidden.dtype)}")(
+            self.gemm[hidden.dtype], n, d, num_modes, actions.shape[1], hidden.data_ptr(),
+            *(w.data_ptr() for w in weights), actions.data_ptr(), valid.data_ptr(), min_std, pre.data_ptr(),
+            d_pre.data_ptr(), out.data_ptr(), scratch.data_ptr())
+
+    def gmm_head_backward(self, grad: float, d_pre: Tensor, hidden: Tensor, w_mean: Tensor, w_scale: Tensor,
+                          w_logit: Tensor, d_hidden: Tensor | None, grads: list[Tensor]) -> None:
+        """Fills ``grads`` (dw_mean, db_mean, dw_scale, db_scale, dw_logit, db_logit) and ``d_hidden``."""
+        n, d = hidden.shape
+        num_modes = w_logit.shape[0]
+        getattr(self.lib, f"smg_gmm_head_backward_{self._suffix(hidden.dtype)}")(
+            self.gemm[hidden.dtype], n, d, num_modes, w_mean.shape[0] // num_modes, grad, d_pre.data_ptr(),
+            hidden.data_ptr(), w_mean.data_ptr(), w_scale.data_ptr(), w_logit.data_ptr(),
+            None if d_hidden is None else d_hidden.data_ptr(), *(g.data_ptr() for g in grads))
+
+
+def _pointers(tensors: list[Tensor]) -> ctypes.Array:
+    return (ctypes.c_void_p * len(tensors))(*(t.data_ptr() for t in tensors))
 
 
 @lru_cache(maxsize=1)
@@ -211,52 +233,50 @@ class _LSTMSequence(torch.autograd.Function):
     """Multi-layer LSTM over a whole sequence from a zero state, time-major: x (T, B, I) -> top layer's h (T, B, H).
 
     Inputs after ``x``: ``num_layers`` then per layer (weight_ih, weight_hh, bias_ih, bias_hh) as in ``nn.LSTM``.
+    Forward and backward are one kernel call each (every layer, every matrix product); the gradients come back as
+    views of one buffer.
     """
 
     @staticmethod
     def forward(ctx, x, num_layers, *weights):
         kernels = load()
         t, b, _ = x.shape
-        saved, inp = [], x
-        for layer in range(num_layers):
-            w_ih, w_hh, b_ih, b_hh = weights[4 * layer : 4 * layer + 4]
-            hdim = w_hh.shape[1]
-            gates = torch.addmm(b_ih + b_hh, inp.reshape(t * b, -1), w_ih.t()).reshape(t, b, 4 * hdim)
-            h, c = x.new_zeros(2, t + 1, b, hdim)  # h[0] = c[0] = 0; the kernel writes the rest
-            tanh_c = x.new_empty(t, b, hdim)
-            kernels.lstm_forward(gates, w_hh.contiguous(), h, c, tanh_c, h0_zero=True)
-            saved += [inp, gates, h, c, tanh_c]
-            inp = h[1:]
-        ctx.save_for_backward(*saved, *weights)
+        w = [weights[k].contiguous() for k in range(4 * num_layers)]
+        w_ih, w_hh, b_ih, b_hh = w[0::4], w[1::4], w[2::4], w[3::4]
+        hdim = w_hh[0].shape[1]
+        layer = kernels.layer_work(x.dtype, t, b, hdim)
+        work = x.new_empty(num_layers * layer)
+        x = x.contiguous()
+        kernels.lstm_stack_forward(x, w_ih, w_hh, b_ih, b_hh, work)
+        ctx.save_for_backward(x, work, *w_ih, *w_hh)
         ctx.num_layers = num_layers
-        return inp
+        top = (num_layers - 1) * layer + t * b * 4 * hdim + b * hdim  # the top layer's h[1]
+        return work[top : top + t * b * hdim].view(t, b, hdim)
 
     @staticmethod
     def backward(ctx, d_out):
         kernels = load()
         num_layers = ctx.num_layers
-        tensors = ctx.saved_tensors
-        per_layer, weights = tensors[: 5 * num_layers], tensors[5 * num_layers :]
-        grads: list[Tensor | None] = [None] * (4 * num_layers)
-        d_h = d_out.contiguous()
-        d_x = None
-        for layer in reversed(range(num_layers)):
-            inp, acts, h, c, tanh_c = per_layer[5 * layer : 5 * layer + 5]
-            w_ih, w_hh = weights[4 * layer], weights[4 * layer + 1].contiguous()
-            t, b, g = acts.shape
-            dgates = torch.empty_like(acts)
-            scratch = acts.new_zeros(2 * b * (g // 4) + g)  # dh_rec, dc_rec (B, H) and the bias gradient (G)
-            dh_rec, dc_rec, d_bias = scratch.split([b * (g // 4), b * (g // 4), g])
-            kernels.lstm_backward(acts, c, tanh_c, w_hh, d_h, dgates, dh_rec, dc_rec, d_bias)
-            d_g = dgates.reshape(t * b, g)
-            # h[0] = 0: its rows add nothing to dW_hh, so the product runs over steps 1..T-1 only
-            d_w_hh = d_g[b:].t() @ h[1:t].reshape((t - 1) * b, -1) if t > 1 else torch.zeros_like(w_hh)
-            grads[4 * layer : 4 * layer + 4] = [d_g.t() @ inp.reshape(t * b, -1), d_w_hh, d_bias, d_bias.clone()]
-            if layer > 0 or ctx.needs_input_grad[0]:
-                d_h = (d_g @ w_ih).reshape(t, b, -1)
-                if layer == 0:
-                    d_x = d_h
-        return (d_x, None, *grads)
+        x, work, *w = ctx.saved_tensors
+        w_ih, w_hh = w[:num_layers], w[num_layers:]
+        t, b, i0 = x.shape
+        hdim = w_hh[0].shape[1]
+        g = 4 * hdim
+        sizes = []
+        for layer in range(num_layers):
+            sizes += [g * w_ih[layer].shape[1], g * hdim, g, g]
+        need_dx = ctx.needs_input_grad[0]
+        grads = x.new_empty(sum(sizes) + (t * b * i0 if need_dx else 0)).split(
+            sizes + ([t * b * i0] if need_dx else []))
+        shaped = []
+        for layer in range(num_layers):
+            dwi, dwh, dbi, dbh = grads[4 * layer : 4 * layer + 4]
+            shaped += [dwi.view(g, -1), dwh.view(g, hdim), dbi, dbh]
+        d_x = grads[-1].view(t, b, i0) if need_dx else None
+        scratch = x.new_empty(t * b * (g + hdim) + 2 * b * hdim)
+        kernels.lstm_stack_backward(x, w_ih, w_hh, work, d_out.contiguous(), shaped[0::4], shaped[1::4],
+                                    shaped[2::4], shaped[3::4], d_x, scratch)
+        return (d_x, None, *shaped)
 
 
 def lstm_time_major(rnn: nn.LSTM, x: Tensor) -> Tensor:
@@ -275,36 +295,38 @@ def lstm_sequence(rnn: nn.LSTM, x: Tensor) -> Tensor:
 
 
 class _GMMHeadNLLKernel(torch.autograd.Function):
-    """:class:`.modeling_bc_rnn_gmm._GMMHeadNLL` with its elementwise part in one kernel call (same inputs and
-    outputs). The kernel returns the loss's gradient with respect to the head's pre-activations at once, so the
-    backward pass is three matrix products."""
+    """:class:`.modeling_bc_rnn_gmm._GMMHeadNLL` as two kernel calls (same inputs and outputs): the forward writes
+    the loss and its gradient with respect to the head's pre-activations at once, the backward is the three matrix
+    products of a linear layer."""
 
     @staticmethod
     def forward(ctx, hidden, w_mean, b_mean, w_scale, b_scale, w_logit, b_logit, actions, valid, num_modes, min_std):
-        weight = torch.cat([w_mean, w_scale, w_logit])
-        bias = torch.cat([b_mean, b_scale, b_logit])
-        pre = torch.addmm(bias, hidden, weight.t())
-        d_pre = torch.empty_like(pre)
-        actions = actions.contiguous()
-        valid = valid.contiguous()
-        total, std_sum = load().gmm_loglik(pre, actions, valid, num_modes, min_std, d_pre)
-        denom = max(float(valid.sum()), 1.0)
-        d_pre.mul_(-1.0 / denom)
-        ctx.save_for_backward(hidden, weight, d_pre)
-        ctx.split = (w_mean.shape[0], w_scale.shape[0], w_logit.shape[0])
-        loss = hidden.new_tensor(-total / denom)
-        std_mean = hidden.new_tensor(std_sum / (actions.shape[0] * num_modes * actions.shape[1]))
+        kernels = load()
+        n = hidden.shape[0]
+        ka = w_mean.shape[0]
+        width = 2 * ka + num_modes
+        hidden = hidden.contiguous()
+        weights = [t.contiguous() for t in (w_mean, b_mean, w_scale, b_scale, w_logit, b_logit)]
+        pre, d_pre, out, scratch = hidden.new_empty(2 * n * width + 2 + 4 * ka).split([n * width, n * width, 2,
+                                                                                       4 * ka])
+        kernels.gmm_head_forward(hidden, weights, actions.contiguous(), valid.contiguous(), num_modes, min_std,
+                                 pre, d_pre, out, scratch)
+        ctx.save_for_backward(hidden, weights[0], weights[2], weights[4], d_pre)
+        loss, std_mean = out[0].clone(), out[1].clone()
         ctx.mark_non_differentiable(std_mean)
         return loss, std_mean
 
     @staticmethod
     def backward(ctx, grad_loss, _grad_std):
-        hidden, weight, d_pre = ctx.saved_tensors
-        d_pre = d_pre * grad_loss
-        d_hidden = d_pre @ weight if ctx.needs_input_grad[0] else None
-        dw_m, dw_s, dw_l = (d_pre.t() @ hidden).split(ctx.split)
-        db_m, db_s, db_l = d_pre.sum(0).split(ctx.split)
-        return d_hidden, dw_m, db_m, dw_s, db_s, dw_l, db_l, None, None, None, None
+        hidden, w_mean, w_scale, w_logit, d_pre = ctx.saved_tensors
+        n, d = hidden.shape
+        ka, k = w_mean.shape[0], w_logit.shape[0]
+        sizes = [ka * d, ka, ka * d, ka, k * d, k] + ([n * d] if ctx.needs_input_grad[0] else [])
+        parts = hidden.new_empty(sum(sizes)).split(sizes)
+        grads = [parts[0].view(ka, d), parts[1], parts[2].view(ka, d), parts[3], parts[4].view(k, d), parts[5]]
+        d_hidden = parts[6].view(n, d) if ctx.needs_input_grad[0] else None
+        load().gmm_head_backward(float(grad_loss), d_pre, hidden, w_mean, w_scale, w_logit, d_hidden, grads)
+        return d_hidden, *grads, None, None, None, None
 
 
 def head_applies(hidden: Tensor, num_modes: int) -> bool:
