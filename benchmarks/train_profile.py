@@ -202,7 +202,42 @@ def compare_update(preset: str, dataset: Path, rounds: int, steps: int, work: Pa
         out[f"{name}_best_wall_steps_per_s"] = 1 / min(wall[name])
         out[f"{name}_best_cpu_steps_per_s"] = 1 / min(cpu[name])
         out[f"{name}_paired_speedup_cpu"] = statistics.median(a / b for a, b in zip(cpu[base], cpu[name], strict=True))
+        out[f"{name}_rounds_cpu_steps_per_s"] = [1 / x for x in cpu[name]]
+        out[f"{name}_cpu_kernels"] = bool(getattr(runs[name][0].policy.config, "cpu_kernels", False))
+        out[f"{name}_direct_step"] = bool(runs[name][0]._direct)
     return out
+
+
+def plot_compare(rows: list[dict[str, Any]], path: Path, goal: float | None = None) -> None:
+    """Bar chart of --compare-update rows: median CPU-time steps/s per variant (the rounds as dots), the paired
+    speed-up over the first variant on each bar, and an optional goal line."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(rows), figsize=(4.2 * len(rows), 3.6), squeeze=False)
+    for ax, row in zip(axes[0], rows, strict=True):
+        names = row["variants"]
+        medians = [row[f"{n}_cpu_steps_per_s"] for n in names]
+        ax.bar(range(len(names)), medians, color="#9ecae1", edgecolor="#3182bd")
+        for i, n in enumerate(names):
+            pts = row[f"{n}_rounds_cpu_steps_per_s"]
+            ax.scatter([i + (k / max(1, len(pts) - 1) - 0.5) * 0.5 for k in range(len(pts))], pts, s=5,
+                       color="#08519c", zorder=3)
+            ax.text(i, medians[i] * 0.5, f"{medians[i]:.0f}/s\nx{row[f'{n}_paired_speedup_cpu']:.2f}",
+                    ha="center", va="center", fontsize=8)
+        if goal:
+            ax.axhline(goal, ls="--", color="#d62728", lw=1)
+            ax.text(len(names) - 0.5, goal, f"goal {goal:.0f}", color="#d62728", ha="right", va="bottom", fontsize=8)
+        over = "".join(f", {k}={v}" for k, v in row.get("overrides", {}).items())
+        ax.set_title(f"{row['preset']}{over}\nload {row['load_start']:.1f}-{row['load']:.1f}", fontsize=9)
+        ax.set_xticks(range(len(names)), names)
+        ax.set_ylabel("training steps/s (CPU time, one thread)")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def markdown(rows: list[dict[str, Any]], dataset: str) -> str:
@@ -236,6 +271,8 @@ def main() -> None:
                    help="only time the fast path's code variants end to end, interleaved (--variants)")
     p.add_argument("--variants", nargs="+", default=["fused", "now", "kernels"], choices=sorted(VARIANTS),
                    help="--compare-update variants (default: fused now kernels)")
+    p.add_argument("--plot", type=Path, default=None, help="--compare-update: bar chart PNG of the variants")
+    p.add_argument("--goal", type=float, default=None, help="--plot: a goal line (steps/s)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=JSON",
                    help="--compare-update: a policy config override for every variant (e.g. rnn_hidden_dim=128)")
     args = p.parse_args()
@@ -258,6 +295,9 @@ def main() -> None:
                 print(json.dumps(rows[-1]), flush=True)
         if args.json:
             Path(args.json).write_text(json.dumps(rows, indent=2))
+        if args.plot:
+            plot_compare(rows, args.plot, args.goal)
+            print(f"wrote {args.plot}")
         return
     with tempfile.TemporaryDirectory() as tmp:
         for preset in args.presets:

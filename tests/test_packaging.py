@@ -23,3 +23,5 @@ def test_wheel_contains_every_package(tmp_path):
     assert not missing, f"packages missing from the wheel: {missing}"
     assert not any(n.startswith(("sim/", "policies/")) for n in names), "generic top-level names leaked"
     assert any(n.endswith("entry_points.txt") for n in names)
+    # the C source the BC-RNN-GMM training kernels are compiled from on first use
+    assert "softmimicgen/policies/bc_rnn_gmm/cpu_kernels.c" in names
