@@ -151,3 +151,11 @@ def test_policy_falls_back_to_torch_with_one_warning_where_kernels_do_not_apply(
         policy.config.cpu_kernels = True
         assert torch.equal(got, ref)
     assert caplog.text.count("do not apply here") == 1
+
+
+def test_build_with_an_unwritable_cache_returns_none(tmp_path, monkeypatch, caplog):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    monkeypatch.setenv("SOFTMIMICGEN_CACHE", str(blocker))  # <file>/kernels cannot be created
+    assert cpu_kernels.build() is None
+    assert "SOFTMIMICGEN_CACHE" in caplog.text

@@ -67,15 +67,24 @@ def build(force: bool = False) -> Path | None:
     if shutil.which(cc) is None:
         log.warning("cpu_kernels: no C compiler (%s) found; using torch's LSTM and GMM ops", cc)
         return None
-    source = SOURCE.read_bytes()
+    try:
+        source = SOURCE.read_bytes()
+    except OSError as exc:
+        log.warning("cpu_kernels: cannot read %s (%s); using torch's LSTM and GMM ops", SOURCE, exc)
+        return None
     suffix = ".dylib" if platform.system() == "Darwin" else ".so"
     for flags in FLAG_SETS:
         key = hashlib.sha256(source + " ".join([cc, *flags, _cpu_signature()]).encode()).hexdigest()[:16]
         out = cache_dir() / f"cpu_kernels-{key}{suffix}"
         if out.exists() and not force:
             return out
-        out.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=out.parent, suffix=suffix)
+        try:
+            out.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(dir=out.parent, suffix=suffix)
+        except OSError as exc:
+            log.warning("cpu_kernels: cannot write %s (%s; set SOFTMIMICGEN_CACHE to a writable folder); using "
+                        "torch's LSTM and GMM ops", out.parent, exc)
+            return None
         os.close(fd)
         cmd = [cc, *flags, "-fPIC", "-shared", "-o", tmp, str(SOURCE), "-lm"]
         try:
