@@ -1,19 +1,21 @@
 """BC-RNN-GMM training on one CPU thread through compiled kernels (``cpu_kernels.c``): the LSTM and the GMM head.
 
-At the tiny preset's sizes a training step is mostly per-operation overhead: oneDNN's LSTM runs each layer's time
-loop as dozens of small operations, and the head's loss is ~25 elementwise operations on ~16,000 values, each
-dispatched separately (and torch's tanh / log are 3-4 ns per value on an AVX2 core, where an exp is ~1.5 ns). Here
-an LSTM layer's whole forward or backward time loop is one C call (its matrix products in the BLAS ``?gemm_`` that
-torch uses), the big input / weight products stay torch ``addmm`` / ``mm`` calls, and the head's elementwise part
-is one call that writes the loss and its gradient with respect to the head's pre-activations at once.
+At the tiny preset's sizes (batch 32 x 10 steps, 2 x 64 units, 5 modes) a training step is mostly per-operation
+overhead: oneDNN's LSTM runs each layer's time loop as dozens of small operations, and the head's loss is ~25
+elementwise operations on ~16,000 values, each dispatched separately (and torch's tanh / log cost 3-4 ns per value
+on an AVX2 core, where an exp is ~1.5 ns). Here the whole LSTM stack's forward, its backward, the head + masked NLL
+forward and its backward are one C call each: every matrix product goes to the BLAS ``?gemm_`` torch itself uses
+(scipy's where torch does not export one), the transcendental functions are branch-free polynomials the compiler
+vectorises, and the head's forward writes the loss's gradient with respect to its pre-activations at once.
 
 Same arithmetic as ``nn.LSTM`` + :class:`.modeling_bc_rnn_gmm._GMMHeadNLL` (values and gradients agree to float
 rounding: ``tests/test_cpu_kernels.py``), but not bit-identical, so a run with ``cpu_kernels=True`` trains a
-different (statistically equivalent) policy from the same seed. Training only: inference keeps ``nn.LSTM``.
+different (statistically equivalent) policy from the same seed. Training only: inference keeps ``nn.LSTM``, and
+checkpoints are the same files.
 
-The C file is compiled on first use with the system C compiler (``$CC``, else ``cc``) into
-``$SOFTMIMICGEN_CACHE`` (default ``~/.cache/softmimicgen``)``/kernels``; where there is no compiler or it fails,
-:func:`load` returns ``None`` (with one warning) and the policy uses the torch path.
+The C file is compiled on first use with the system C compiler (``$CC``, else ``cc``; ~1 s) into
+``$SOFTMIMICGEN_CACHE`` (default ``~/.cache/softmimicgen``)``/kernels``; where there is no compiler, the cache is not
+writable or the build fails, :func:`load` returns ``None`` (with one warning) and the policy uses torch's path.
 """
 
 from __future__ import annotations
