@@ -46,7 +46,7 @@ class BCRNNGMMConfig(PreTrainedConfig):
         use_group_norm: replace the backbone's BatchNorm by GroupNorm (16 channels per group).
         optimizer_*: Adam settings; ``optimizer_grad_clip_norm`` clips the global gradient norm.
         cpu_kernels: train the LSTM and the GMM head's loss through SoftMimicGen's compiled CPU kernels
-            (:mod:`.cpu_kernels`: each LSTM layer's time loop and the loss's elementwise part in one C call; built
+            (:mod:`.cpu_kernels`: the LSTM stack and the head + loss, forward and backward, one C call each; built
             with the system C compiler on first use). Same values as torch's ops to float rounding, not bit for bit,
             so a seed trains a different (statistically equivalent) policy. Used where it applies (CPU, float32/64,
             no LSTM dropout, <= 64 modes) and the kernels build; elsewhere, or without a compiler, torch's path
