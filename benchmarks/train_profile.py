@@ -229,7 +229,8 @@ def plot_compare(rows: list[dict[str, Any]], path: Path, goal: float | None = No
                     ha="center", va="center", fontsize=8)
         if goal:
             ax.axhline(goal, ls="--", color="#d62728", lw=1)
-            ax.text(len(names) - 0.5, goal, f"goal {goal:.0f}", color="#d62728", ha="right", va="bottom", fontsize=8)
+            ax.text(-0.45, goal, f"goal {goal:.0f}", color="#d62728", ha="left", va="bottom", fontsize=8,
+                    bbox={"facecolor": "white", "edgecolor": "none", "pad": 1})
         over = "".join(f", {k}={v}" for k, v in row.get("overrides", {}).items())
         ax.set_title(f"{row['preset']}{over}\nload {row['load_start']:.1f}-{row['load']:.1f}", fontsize=9)
         ax.set_xticks(range(len(names)), names)
