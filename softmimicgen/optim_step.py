@@ -13,6 +13,7 @@ Built only where it is exactly that computation: a torch ``Adam`` / ``AdamW`` wi
 every parameter on the CPU with one dtype, no optimizer hooks, and the state already initialised (so the first step
 runs through ``optimizer.step()``). :meth:`DirectAdamStep.__call__` returns ``False`` without touching anything when
 a step is not that computation (a parameter without a gradient, a tensor lr); the caller then takes torch's path.
+It holds the optimizer's state tensors: after ``optimizer.load_state_dict`` (which replaces them) build it again.
 """
 
 from __future__ import annotations
