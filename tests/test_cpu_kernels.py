@@ -159,3 +159,27 @@ def test_build_with_an_unwritable_cache_returns_none(tmp_path, monkeypatch, capl
     monkeypatch.setenv("SOFTMIMICGEN_CACHE", str(blocker))  # <file>/kernels cannot be created
     assert cpu_kernels.build() is None
     assert "SOFTMIMICGEN_CACHE" in caplog.text
+
+
+@needs_kernels
+@pytest.mark.parametrize("flags", [cpu_kernels.FLAG_SETS[-2], cpu_kernels.FLAG_SETS[-1]])
+def test_fallback_flag_sets_build_kernels_that_agree(tmp_path, monkeypatch, flags):
+    """The portable flag sets (no -march=native; plain -O2), tried where the first fails, build a library whose
+    LSTM and head agree with torch's."""
+    monkeypatch.setenv("SOFTMIMICGEN_CACHE", str(tmp_path))
+    monkeypatch.setattr(cpu_kernels, "FLAG_SETS", (flags,))
+    cpu_kernels.load.cache_clear()
+    try:
+        kernels = cpu_kernels.load()
+        assert kernels is not None and kernels.path.parent == tmp_path / "kernels"
+        torch.manual_seed(3)
+        rnn = torch.nn.LSTM(5, 8, 2, batch_first=True)
+        x = torch.randn(3, 4, 5)
+        assert (rnn(x)[0] - cpu_kernels.lstm_sequence(rnn, x)).abs().max() <= 2e-5
+        head = GMMHead(8, 2, 3, 0.01)
+        hidden, actions, valid = torch.randn(12, 8), torch.rand(12, 2) * 2 - 1, torch.ones(12)
+        ref, _ = gmm_head_nll(head, hidden, actions, valid)
+        got, _ = cpu_kernels.gmm_head_nll(head, hidden, actions, valid)
+        assert abs(float(ref.detach()) - float(got.detach())) <= 2e-5 * max(1.0, abs(float(ref.detach())))
+    finally:
+        cpu_kernels.load.cache_clear()  # the next user builds / loads the default library again
