@@ -464,7 +464,8 @@ def fast_train(cfg: Any, *, normalize: str = "once", log_every: int = 0, fused: 
         "median_data_ms": 1e3 * statistics.median(trainer.data_s) if trainer.data_s else None,
         "median_update_ms": 1e3 * statistics.median(trainer.update_s) if trainer.update_s else None,
         "final_loss": trainer.losses[-1] if trainer.losses else None, "normalize": normalize,
-        "fused_optimizer": trainer.fused_optimizer,
+        "fused_optimizer": trainer.fused_optimizer, "direct_step": bool(trainer._direct),
+        "cpu_kernels": bool(getattr(trainer.policy, "trained_with_kernels", False)),
     }
     out.mkdir(parents=True, exist_ok=True)
     (out / "fast_train.json").write_text(json.dumps({**summary, "losses": trainer.losses}))

@@ -99,7 +99,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     trainer = fast_train(parse_train_config(flags), normalize=args.normalize, log_every=trainer_log(args))
     last = Path(args.output) / "checkpoints" / "last" / "pretrained_model"
     s = json.loads((Path(args.output) / "fast_train.json").read_text())
-    print(f"trained {trainer.step} steps in {s['wall_s']:.1f} s ({s['steps_per_s']:.1f} steps/s), "
+    kernels = " through the compiled CPU kernels" if s.get("cpu_kernels") else ""
+    print(f"trained {trainer.step} steps{kernels} in {s['wall_s']:.1f} s ({s['steps_per_s']:.1f} steps/s), "
           f"final loss {s['final_loss']:.4f} -> {last}")
     return 0
 

@@ -170,12 +170,20 @@ def test_softmimicgen_train_cli(toy_data, tmp_path, capsys):
     argv = ["train", f"--dataset={toy_data}", "--policy=diffusion", "--steps=3", "--seed=1", f"--output={out}",
             "--batch_size=4", "--set", "horizon=8"]
     assert main(argv) == 0
-    assert "trained 3 steps" in capsys.readouterr().out
+    assert "trained 3 steps in" in capsys.readouterr().out  # the diffusion policy: no compiled kernels
     cfg = json.loads((out / "checkpoints" / "last" / "pretrained_model" / "config.json").read_text())
     assert cfg["type"] == "diffusion" and set(cfg["input_features"]) == {"observation.state",
                                                                          "observation.environment_state"}
     assert main(argv) == 2  # the output exists and --overwrite was not given
     assert main([*argv, "--overwrite", "--preset=bc_rnn_gmm_tiny"]) == 2  # preset of another policy type
+    from softmimicgen.policies.bc_rnn_gmm import cpu_kernels
+
+    bc = ["train", f"--dataset={toy_data}", "--policy=bc_rnn_gmm", "--steps=2", f"--output={out}", "--overwrite",
+          "--batch_size=4", "--set", "cpu_kernels=true"]
+    capsys.readouterr()
+    assert main(bc) == 0
+    said = capsys.readouterr().out
+    assert ("through the compiled CPU kernels" in said) == (cpu_kernels.load() is not None)
 
 
 def test_fused_optimizer_follows_the_per_tensor_adam(toy_data, tmp_path):
@@ -231,6 +239,7 @@ def test_cpu_kernels_train_like_the_torch_path(toy_data, tmp_path):
     assert all(a == pytest.approx(b, rel=1e-3, abs=1e-3) for a, b in losses)
     saved = json.loads((fast.save() / "config.json").read_text())
     assert saved["cpu_kernels"] is True
+    assert fast.policy.trained_with_kernels and not plain.policy.trained_with_kernels
 
 
 @pytest.mark.parametrize("schedule", ["constant", "cosine"])

@@ -261,6 +261,8 @@ class BCRNNGMMPolicy(PreTrainedPolicy):
 
     config_class = BCRNNGMMConfig
     name = "bc_rnn_gmm"
+    #: set when a training step ran through the compiled CPU kernels (``config.cpu_kernels``; :mod:`.cpu_kernels`)
+    trained_with_kernels: bool = False
     #: training loss through the fused head + NLL node (:func:`gmm_head_nll`); False: the autograd composition
     #: ``gmm_log_prob(*head.params(...))`` (same values to float rounding; kept for tests and benchmarks)
     fused_loss: bool = True
@@ -294,6 +296,7 @@ class BCRNNGMMPolicy(PreTrainedPolicy):
         valid = features.new_ones(actions.shape[:-1]) if pad is None else (~pad.bool()).to(features.dtype)
         if self.config.cpu_kernels and self._kernels_apply(features):
             # compiled kernels, rows in (time, batch) order throughout: the loss is a masked mean over rows
+            self.trained_with_kernels = True
             hidden = self.model.mlp(cpu_kernels.lstm_time_major(self.model.rnn, features))
             loss, std_mean = cpu_kernels.gmm_head_nll(self.model.head, hidden, actions.transpose(0, 1),
                                                       valid.transpose(0, 1))
