@@ -1,11 +1,11 @@
-/* BC-RNN-GMM training kernels for one CPU thread: the LSTM's time loop (forward and backward) and the GMM head's
- * elementwise loss (forward and its gradient), for float32 and float64.
+/* BC-RNN-GMM training kernels for one CPU thread: the LSTM stack (forward and backward) and the GMM head + masked
+ * negative log-likelihood (forward and backward), for float32 and float64.
  *
  * Why: at the tiny preset's sizes (batch 32 x 10 steps, 64 units) a training step is a few hundred small tensor
  * operations; torch spends more time dispatching them than computing, and oneDNN's LSTM runs at a third of the
- * core's GEMM speed. Here each LSTM layer's whole time loop and the head's whole elementwise part are one call, the
- * matrix products go to the BLAS ``?gemm_`` that torch itself uses (its address is passed in by the caller), and
- * the transcendental functions are short polynomials that the compiler vectorises.
+ * core's GEMM speed. Here each pass (the stack forward, its backward, the head forward, its backward) is one call,
+ * every matrix product goes to the BLAS ``?gemm_`` that torch itself uses (its address is passed in by the caller),
+ * and the transcendental functions are short polynomials that the compiler vectorises.
  *
  * Layouts (row-major, C order), per LSTM layer with T steps, B rows, H units, G = 4 H gates in torch's order
  * (input, forget, cell, output):
@@ -16,7 +16,7 @@
  * No -ffast-math: it would change the floating-point mode of the whole process (flush to zero), and MuJoCo shares it.
  *
  * The kernels are written once (the second half of this file) and compiled for both precisions: the file includes
- * itself twice, with T_ = float / double and FN(name) = name_f32 / name_f64.
+ * itself twice (by its name, so it must keep it), with T_ = float / double and FN(name) = name_f32 / name_f64.
  */
 #ifndef SMG_KERNEL_BODY
 #include <math.h>
@@ -80,14 +80,14 @@ static inline double log_f64(double x) { return log(x); }
 #define T_ float
 #define GEMM_T sgemm_t
 #define FN(name) SMG_CAT(name, _f32)
-#include __FILE__
+#include "cpu_kernels.c" /* this file (quoted includes search its own folder first) */
 #undef T_
 #undef GEMM_T
 #undef FN
 #define T_ double
 #define GEMM_T dgemm_t
 #define FN(name) SMG_CAT(name, _f64)
-#include __FILE__
+#include "cpu_kernels.c" /* this file (quoted includes search its own folder first) */
 
 #else /* SMG_KERNEL_BODY: the kernels for one scalar type T_ */
 
