@@ -30,6 +30,7 @@ import copy
 import json
 import os
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -275,17 +276,13 @@ def main() -> None:
     p.add_argument("--plot", type=Path, default=None, help="--compare-update: bar chart PNG of the variants")
     p.add_argument("--goal", type=float, default=None, help="--plot: a goal line (steps/s)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=JSON",
-                   help="--compare-update: a policy config override for every variant (e.g. rnn_hidden_dim=128)")
+                   help="--compare-update: a policy config override for every variant (e.g. rnn_hidden_dim=128; "
+                        "JSON values, anything else a string)")
     args = p.parse_args()
-    overrides = {}
-    for item in args.overrides:
-        key, sep, value = item.partition("=")
-        if not sep:
-            p.error(f"--set takes KEY=JSON, got {item!r}")
-        try:
-            overrides[key] = json.loads(value)
-        except json.JSONDecodeError:
-            p.error(f"--set {key}: {value!r} is not JSON")
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "recipes"))
+    from train_eval import parse_overrides  # the recipes' --set KEY=JSON parser
+
+    overrides = parse_overrides(args.overrides)
     torch.set_num_threads(args.threads)
     rows = []
     if args.compare_update:

@@ -6,6 +6,8 @@ import importlib.util
 import os
 from pathlib import Path
 
+import pytest
+
 from softmimicgen.training import record_scripted_dataset
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -33,3 +35,13 @@ def test_compare_update_variants_and_plot(tmp_path):
     assert [row[f"{n}_direct_step"] for n in ("fused", "now", "kernels")] == [False, True, True]
     tp.plot_compare([row], tmp_path / "p.png", goal=200)
     assert (tmp_path / "p.png").stat().st_size > 1000
+
+
+def test_a_set_without_a_key_is_a_one_line_error(tmp_path, monkeypatch, capsys):
+    tp = _module()
+    monkeypatch.setattr("sys.argv", ["train_profile.py", "--dataset", str(tmp_path), "--compare-update",
+                                     "--set", "rnn_hidden_dim"])
+    with pytest.raises(SystemExit) as exc:
+        tp.main()
+    assert str(exc.value) == "--set wants KEY=VALUE, got 'rnn_hidden_dim'"
+    assert not any(tmp_path.iterdir())  # nothing ran, nothing written
