@@ -308,9 +308,15 @@ class BCRNNGMMPolicy(PreTrainedPolicy):
         return loss, {"log_likelihood": float(-loss.detach()), "std_mean": float(std_mean)}
 
     def _kernels_apply(self, features: Tensor) -> bool:
-        """Whether the compiled kernels train this batch (``cpu_kernels=True``); says once when they cannot."""
-        ok = cpu_kernels.lstm_applies(self.model.rnn, features) and cpu_kernels.head_applies(
-            features, self.model.head.num_modes)
+        """Whether the compiled kernels train this batch (``cpu_kernels=True``); says once when they cannot. The
+        answer depends only on devices, dtypes and the train / eval mode, so it is worked out once per those."""
+        rnn = self.model.rnn
+        key = (features.device, features.dtype, rnn.weight_ih_l0.device, rnn.weight_ih_l0.dtype, rnn.training)
+        known = self.__dict__.setdefault("_kernels_ok", {})
+        if key not in known:
+            known[key] = cpu_kernels.lstm_applies(rnn, features) and cpu_kernels.head_applies(
+                features, self.model.head.num_modes)
+        ok = known[key]
         if not ok and not getattr(self, "_kernels_refused", False):
             self._kernels_refused = True
             logging.getLogger(__name__).warning(
