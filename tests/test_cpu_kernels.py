@@ -17,6 +17,18 @@ KERNELS = cpu_kernels.load()
 needs_kernels = pytest.mark.skipif(KERNELS is None, reason="no C compiler here: the kernels cannot be built")
 
 
+def _policy(state_dim: int, action_dim: int, **config):
+    """A low-dim BCRNNGMMPolicy on CPU (``config``: BCRNNGMMConfig fields)."""
+    from lerobot.configs.types import FeatureType, PolicyFeature
+    from softmimicgen.policies.bc_rnn_gmm.configuration_bc_rnn_gmm import BCRNNGMMConfig
+    from softmimicgen.policies.bc_rnn_gmm.modeling_bc_rnn_gmm import BCRNNGMMPolicy
+
+    cfg = BCRNNGMMConfig(device="cpu",
+                         input_features={"observation.state": PolicyFeature(FeatureType.STATE, (state_dim,))},
+                         output_features={"action": PolicyFeature(FeatureType.ACTION, (action_dim,))}, **config)
+    return BCRNNGMMPolicy(cfg)
+
+
 def _grads(out, inputs, seed):
     g = torch.randn(out.shape, dtype=out.dtype, generator=torch.Generator().manual_seed(seed))
     return torch.autograd.grad(out, inputs, g)
@@ -107,15 +119,8 @@ def test_build_is_cached_and_atomic(tmp_path, monkeypatch):
 @needs_kernels
 def test_policy_loss_and_gradients_match_the_torch_path():
     """BCRNNGMMPolicy.forward with cpu_kernels=True: the loss of the torch path and the same gradients."""
-    from lerobot.configs.types import FeatureType, PolicyFeature
-    from softmimicgen.policies.bc_rnn_gmm.configuration_bc_rnn_gmm import BCRNNGMMConfig
-    from softmimicgen.policies.bc_rnn_gmm.modeling_bc_rnn_gmm import BCRNNGMMPolicy
-
-    cfg = BCRNNGMMConfig(rnn_hidden_dim=16, seq_length=6, device="cpu",
-                         input_features={"observation.state": PolicyFeature(FeatureType.STATE, (5,))},
-                         output_features={"action": PolicyFeature(FeatureType.ACTION, (3,))})
     torch.manual_seed(0)
-    policy = BCRNNGMMPolicy(cfg)
+    policy = _policy(5, 3, rnn_hidden_dim=16, seq_length=6)
     fast = copy.deepcopy(policy)
     fast.config.cpu_kernels = True
     assert not policy.config.cpu_kernels
@@ -133,14 +138,7 @@ def test_policy_loss_and_gradients_match_the_torch_path():
 
 def test_policy_falls_back_to_torch_with_one_warning_where_kernels_do_not_apply(caplog):
     """cpu_kernels=True with LSTM dropout (the kernels have none): torch's path, the same loss, one warning."""
-    from lerobot.configs.types import FeatureType, PolicyFeature
-    from softmimicgen.policies.bc_rnn_gmm.configuration_bc_rnn_gmm import BCRNNGMMConfig
-    from softmimicgen.policies.bc_rnn_gmm.modeling_bc_rnn_gmm import BCRNNGMMPolicy
-
-    cfg = BCRNNGMMConfig(rnn_hidden_dim=8, seq_length=3, rnn_dropout=0.5, cpu_kernels=True, device="cpu",
-                         input_features={"observation.state": PolicyFeature(FeatureType.STATE, (4,))},
-                         output_features={"action": PolicyFeature(FeatureType.ACTION, (2,))})
-    policy = BCRNNGMMPolicy(cfg)
+    policy = _policy(4, 2, rnn_hidden_dim=8, seq_length=3, rnn_dropout=0.5, cpu_kernels=True)
     batch = {"observation.state": torch.randn(2, 3, 4), "action": torch.rand(2, 3, 2) * 2 - 1}
     for _ in range(2):
         torch.manual_seed(5)
